@@ -1,0 +1,1 @@
+"""The ``admemo`` command line."""

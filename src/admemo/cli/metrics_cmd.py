@@ -1,0 +1,37 @@
+"""``admemo metrics PREDICTIONS``: the paper-style table and JSON of a predictions file."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tyro
+
+from admemo.metrics.core import MetricsConfig
+from admemo.metrics.predictions import load_predictions, metrics_from_predictions
+from admemo.metrics.table import markdown_table
+
+
+@dataclass
+class MetricsCmd:
+    """Compute every metric of App. B.1 from a predictions file (.npz, docs/format.md)."""
+
+    predictions: tyro.conf.Positional[Path]
+    out: Path | None = None
+    """JSON output (default: next to the predictions, <name>.metrics.json)."""
+    name: str = "model"
+    """Row name in the table."""
+    bootstrap: int = 0
+    """Bootstrap resamples over clips for 95% CIs (0: none)."""
+    seed: int = 0
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+
+    def run(self) -> dict:
+        d = load_predictions(self.predictions)
+        res, cis = metrics_from_predictions(d, self.metrics, self.bootstrap, self.seed)
+        print(markdown_table({self.name: res}, cis={self.name: cis} if cis else None))
+        out = self.out or self.predictions.with_name(self.predictions.name.removesuffix(".npz") + ".metrics.json")
+        out.write_text(json.dumps({"metrics": res, "ci95": cis}, indent=2))
+        print(f"wrote {out}")
+        return res
