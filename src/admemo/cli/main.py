@@ -14,6 +14,11 @@ import tyro
 # name -> "module:Class" (lazy imports keep `admemo --help` fast)
 COMMANDS: dict[str, str | dict[str, str]] = {
     "metrics": "admemo.cli.metrics_cmd:MetricsCmd",
+    "data": {
+        "allway": "admemo.data.allway:BuildConfig",
+        "stats": "admemo.data.stats:StatsCmd",
+        "show": "admemo.data.stats:ShowCmd",
+    },
 }
 
 

@@ -1,0 +1,222 @@
+"""Camera renderer of the all-way-stop world: a pinhole front camera on the ego, numpy + PIL.
+
+The ground (asphalt, grass, centre lines, lane edges, stop lines) is ray-cast per pixel onto the
+z = 0 plane (the rays are precomputed per camera, so a frame is a handful of vectorised ops);
+vehicles (coloured 3D boxes, shaded per face) and stop signs (octagons on poles) are projected
+polygons, clipped at the near plane and painted far to near, which gives correct occlusion
+for these non-intersecting convex objects.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from admemo.schema.clip import CameraIntrinsics
+from admemo.sim.geometry import Intersection
+
+TINY = (128, 64)
+"""Frame size for the tiny model (width, height)."""
+VLM = (448, 256)
+"""Frame size for a real VLM backbone."""
+
+PALETTE = np.array([[200, 30, 30], [30, 90, 200], [240, 200, 20], [30, 160, 60], [240, 240, 240],
+                    [150, 50, 170], [250, 130, 20], [40, 40, 40], [0, 190, 200], [170, 120, 70]], np.uint8)
+SKY, GRASS, ASPHALT = np.array([150, 190, 235]), np.array([95, 135, 70]), np.array([70, 70, 75])
+WHITE, YELLOW = np.array([235, 235, 235]), np.array([230, 190, 40])
+
+
+def make_intrinsics(width: int = TINY[0], height: int = TINY[1], hfov_deg: float = 90.0,
+                    mount_xyz_m=(1.0, 0.0, 1.5), pitch_deg: float = 4.0) -> CameraIntrinsics:
+    fx = width / 2 / np.tan(np.radians(hfov_deg) / 2)
+    return CameraIntrinsics(width, height, float(fx), float(fx), width / 2, height / 2,
+                            tuple(float(v) for v in mount_xyz_m), float(np.radians(pitch_deg)))
+
+
+@dataclass
+class Box:
+    """A cuboid: centre xyz (3,) m (world), yaw rad, size lwh (3,) m, colour (3,) uint8."""
+
+    xyz: np.ndarray
+    yaw: float
+    lwh: np.ndarray
+    color: np.ndarray
+
+
+class CameraRenderer:
+    """Renders frames (H, W, 3) uint8 for ego poses in a given intersection."""
+
+    def __init__(self, intr: CameraIntrinsics, inter: Intersection):
+        self.k, self.inter = intr, inter
+        u, v = np.meshgrid(np.arange(intr.width) + 0.5, np.arange(intr.height) + 0.5)
+        x_r, y_d = (u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy  # right, down per unit forward
+        cp, sp = np.cos(intr.pitch_rad), np.sin(intr.pitch_rad)
+        # camera (forward, left, up) = (1, -x_r, -y_d), then pitched down about the left axis
+        f, l, up = np.ones_like(x_r), -x_r, -y_d
+        self.rays = np.stack([f * cp + up * sp, l, -f * sp + up * cp], -1).reshape(-1, 3)  # rig frame
+        # the camera height is fixed, so each ground pixel's ray length t is too: precompute t * ray
+        dz = self.rays[:, 2]
+        self.down = np.flatnonzero(dz < -1e-4)
+        t = -intr.mount_xyz_m[2] / dz[self.down]
+        self.tx, self.ty = (t * self.rays[self.down, 0]).astype(np.float32), (t * self.rays[self.down, 1]).astype(np.float32)
+        self.fog = np.clip((t - 40.0) / 80.0, 0, 1).astype(np.float32)[:, None]
+        sky = (SKY * (0.9 + 0.1 * np.clip(dz, 0, 1))[:, None]).astype(np.uint8)
+        self.sky = sky
+        self.lut = np.stack([GRASS, ASPHALT, YELLOW, WHITE]).astype(np.float32)  # ground classes
+
+    # -- projection ---------------------------------------------------------------------------
+    def _cam_pose(self, ego_xy, ego_yaw):
+        c, s = np.cos(ego_yaw), np.sin(ego_yaw)
+        mx, my, mz = self.k.mount_xyz_m
+        return np.array([ego_xy[0] + c * mx - s * my, ego_xy[1] + s * mx + c * my, mz]), c, s
+
+    def _to_cam(self, pts, cam, c, s):
+        """World points (P, 3) -> camera (forward, right, down) coordinates (P, 3)."""
+        d = pts - cam
+        fwd, left = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        up = d[:, 2]
+        cp, sp = np.cos(self.k.pitch_rad), np.sin(self.k.pitch_rad)
+        f2, u2 = fwd * cp - up * sp, fwd * sp + up * cp
+        return np.stack([f2, -left, -u2], 1)
+
+    def _project(self, cam_pts):
+        return np.stack([self.k.cx + self.k.fx * cam_pts[:, 1] / cam_pts[:, 0],
+                         self.k.cy + self.k.fy * cam_pts[:, 2] / cam_pts[:, 0]], 1)
+
+    @staticmethod
+    def _clip_near(poly, near=0.1):
+        out = []
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            ina, inb = a[0] >= near, b[0] >= near
+            if ina:
+                out.append(a)
+            if ina != inb:
+                t = (near - a[0]) / (b[0] - a[0])
+                out.append(a + t * (b - a))
+        return np.array(out)
+
+    # -- ground -------------------------------------------------------------------------------
+    def _ground(self, cam, c, s) -> np.ndarray:
+        gx = cam[0] + c * self.tx - s * self.ty
+        gy = cam[1] + s * self.tx + c * self.ty
+        I = self.inter
+        w, b, sl = I.lane_width_m, I.box_half_m, I.stop_line_dist_m
+        ax, ay = np.abs(gx), np.abs(gy)
+        cls = ((ax < w) | (ay < w)).astype(np.uint8)  # 0 grass, 1 asphalt
+        cls[((ax < 0.12) & (ay > b)) | ((ay < 0.12) & (ax > b))] = 2  # centre lines
+        edge = ((np.abs(ax - w + 0.2) < 0.1) & (ay > b)) | ((np.abs(ay - w + 0.2) < 0.1) & (ax > b))
+        # stop lines: on the inbound half of each approach, 0.4 m deep, just before the box
+        near_line = (ay > sl - 0.4) & (ay < sl) | (ax > sl - 0.4) & (ax < sl)
+        stop = near_line & (((gx > 0) & (gx < w) & (gy < 0) & (ay > sl - 0.4) & (ay < sl))
+                            | ((gx < 0) & (gx > -w) & (gy > 0) & (ay > sl - 0.4) & (ay < sl))
+                            | ((gy > 0) & (gy < w) & (gx > 0) & (ax > sl - 0.4) & (ax < sl))
+                            | ((gy < 0) & (gy > -w) & (gx < 0) & (ax > sl - 0.4) & (ax < sl)))
+        cls[edge | stop] = 3
+        img = self.sky.copy()
+        img[self.down] = (self.lut[cls] * (1 - self.fog) + SKY.astype(np.float32) * 0.85 * self.fog).astype(np.uint8)
+        return img.reshape(self.k.height, self.k.width, 3)
+
+    # -- objects ------------------------------------------------------------------------------
+    _FACES = ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7))  # top, front, right, back, left
+    _SHADE = (1.15, 0.95, 0.75, 0.95, 0.75)
+
+    @staticmethod
+    def _box_corners(b: Box) -> np.ndarray:
+        l, w, h = b.lwh
+        c, s = np.cos(b.yaw), np.sin(b.yaw)
+        xs = np.array([1, 1, -1, -1]) * l / 2
+        ys = np.array([1, -1, -1, 1]) * w / 2
+        x, y = b.xyz[0] + c * xs - s * ys, b.xyz[1] + s * xs + c * ys
+        z0 = b.xyz[2] - h / 2
+        return np.stack([np.r_[x, x], np.r_[y, y], np.r_[[z0] * 4, [z0 + h] * 4]], 1)  # (8, 3)
+
+    def _signs(self):
+        if not hasattr(self, "_sign_cache"):
+            I = self.inter
+            r, zc = 0.38, 2.1
+            ang = np.pi / 8 + np.arange(8) * np.pi / 4
+            px, py = I.lane_width_m + 0.9, -I.stop_line_dist_m  # canonical: right of the south approach
+            octagon = np.stack([px + r * np.cos(ang), np.full(8, py - 0.02), zc + r * np.sin(ang)], 1)
+            pole = np.array([[px - 0.04, py, 0], [px + 0.04, py, 0], [px + 0.04, py, zc], [px - 0.04, py, zc]])
+            out = []
+            for a in range(4):
+                c, s = np.cos(a * np.pi / 2), np.sin(a * np.pi / 2)
+                rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+                out.append((pole @ rot.T, octagon @ rot.T))
+            self._sign_cache = out
+        return self._sign_cache
+
+    def render(self, ego_xy, ego_yaw: float, boxes: list[Box]) -> np.ndarray:
+        cam, c, s = self._cam_pose(np.asarray(ego_xy, float), float(ego_yaw))
+        img = Image.fromarray(self._ground(cam, c, s))
+        draw = ImageDraw.Draw(img)
+        # gather every polygon's world vertices, transform them in one call
+        verts, polys = [], []  # polys: (vertex slice, colour, depth)
+        n = 0
+        for b in boxes:
+            corners = self._box_corners(b)
+            centre = corners.mean(0)
+            for face, shade in zip(self._FACES, self._SHADE):
+                pts = corners[list(face)]
+                fc = pts.mean(0)
+                if np.dot(fc - centre, cam - fc) <= 0:
+                    continue  # back face (a box face's outward normal points from the box centre)
+                verts.append(pts)
+                polys.append((slice(n, n + 4), np.clip(b.color * shade, 0, 255), float(np.linalg.norm(fc - cam))))
+                n += 4
+        for pole, octagon in self._signs():
+            d = float(np.linalg.norm(octagon[0] - cam))
+            verts += [pole, octagon]
+            polys.append((slice(n, n + 4), (120, 120, 120), d + 0.01))
+            polys.append((slice(n + 4, n + 12), (200, 20, 25), d))
+            n += 12
+        cc = self._to_cam(np.concatenate(verts), cam, c, s)
+        front = cc[:, 0] >= 0.1
+        W, H = self.k.width, self.k.height
+        for sl, col, _ in sorted(polys, key=lambda p: -p[2]):
+            f = front[sl]
+            if not f.any():
+                continue
+            cp = cc[sl] if f.all() else self._clip_near(cc[sl])
+            if len(cp) < 3:
+                continue
+            uv = self._project(cp)
+            if uv[:, 0].max() < 0 or uv[:, 0].min() > W or uv[:, 1].max() < 0 or uv[:, 1].min() > H:
+                continue
+            uv = np.clip(uv, -4 * W, 5 * W)
+            draw.polygon(list(map(tuple, uv.tolist())), fill=tuple(int(x) for x in col))
+        return np.asarray(img)
+
+
+def encode_png(img: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def vehicle_color(track_id: str) -> np.ndarray:
+    """A stable colour per track id (so a vehicle looks the same in every frame)."""
+    h = sum((i + 1) * ord(ch) for i, ch in enumerate(track_id))
+    return PALETTE[h % len(PALETTE)]
+
+
+def render_frames(clip, inter: Intersection, intr: CameraIntrinsics, indices) -> list[bytes]:
+    """PNG frames of the clip's front camera at timeline ``indices`` (from tracks only)."""
+    r = CameraRenderer(intr, inter)
+    a = clip.agents
+    colors = [vehicle_color(i) for i in a.ids]
+    out = []
+    for k in indices:
+        boxes = [Box(a.xyz_m[j, k], float(a.yaw_rad[j, k]), a.size_lwh_m[j], colors[j])
+                 for j in range(a.num) if a.valid[j, k]]
+        out.append(encode_png(r.render(clip.ego.xyz_m[k, :2], float(clip.ego.yaw_rad[k]), boxes)))
+    return out

@@ -1,0 +1,124 @@
+"""Curation (App. D.1) on hand-made tracks."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from admemo.curation.allway import CurationSkip, curate_allway, memory_text, state_at, vehicle_events
+from admemo.schema import AgentTracks, Clip, EgoTrack
+
+T = 160  # 16 s at 10 Hz
+t = np.arange(T) * 0.1
+
+
+def straight(stop_s, go_s, heading, stop_xy, v=6.0):
+    """Constant speed v, standing at stop_xy from stop_s to go_s (s); (T, 2) positions."""
+    d = np.where(t < stop_s, t - stop_s, np.where(t < go_s, 0.0, t - go_s)) * v
+    return np.asarray(stop_xy) + d[:, None] * np.array([np.cos(heading), np.sin(heading)])
+
+
+def make(agents: dict, ego=(3.0, 6.0), clip_id="hand"):
+    exy = straight(*ego, np.pi / 2, (1.75, -10.0))
+    sp = np.r_[np.linalg.norm(np.diff(exy, axis=0), axis=1) / 0.1, 0]
+    sp[-1] = sp[-2]
+    e = EgoTrack(t, np.c_[exy, np.zeros(T)], np.full(T, np.pi / 2), sp, np.ones(T, bool))
+    ids, xyz, yaw, valid = [], [], [], []
+    for name, (stop_s, go_s, heading, pos) in agents.items():
+        ids.append(name)
+        xyz.append(np.c_[straight(stop_s, go_s, heading, pos), np.full(T, 0.8)])
+        yaw.append(np.full(T, heading))
+        valid.append(np.ones(T, bool))
+    n = len(ids)
+    a = AgentTracks(tuple(ids), ("car",) * n, np.tile([4.5, 1.9, 1.6], (n, 1)), np.array(xyz).reshape(n, T, 3),
+                    np.array(yaw).reshape(n, T), np.array(valid).reshape(n, T))
+    return Clip(clip_id, e, a, (), (), None, 90)
+
+
+LEFT = (0.0, (-10.0, -1.75))  # heading east, coming from the west: the left car
+RIGHT = (np.pi, (10.0, 1.75))  # heading west, from the east
+AHEAD = (-np.pi / 2, (-1.75, 10.0))  # heading south
+
+
+def test_roles_and_events():
+    ev = vehicle_events(make({"a": (3.2, 5.0, *LEFT), "b": (4.5, 8.0, *RIGHT), "c": (2.0, 4.0, *AHEAD)}))
+    names = [v.name for v in ev]
+    assert names[0] == "the ego vehicle" and set(names[1:]) == {"the left car", "the right car", "the car ahead"}
+    e = ev[0]
+    assert e.arrive_s == pytest.approx(3.0, abs=0.11) and e.go_s == pytest.approx(6.0, abs=0.11)
+
+
+def test_states_and_memory_text():
+    clip = curate_allway(make({"a": (3.2, 5.0, *LEFT)}))
+    ev = vehicle_events(clip)
+    ego, left = ev
+    assert state_at(ego, 0.0, 0.4) == 0 and state_at(ego, 1.6, 2.0) == 1
+    assert state_at(ego, 2.8, 3.2) == 2 and state_at(ego, 4.0, 4.4) == 3
+    assert state_at(ego, 5.8, 6.2) == 4 and state_at(ego, 6.6, 7.0) == 5
+    m = {round(t[k.index], 1): k.memory for k in clip.keyframes}
+    assert m[1.5] == "The left car and the ego vehicle are moving towards the crossing."
+    assert m[3.1] == "The left car almost arrives at the crossing. The ego vehicle arrives at the crossing."
+    assert m[3.5] == "The left car arrives at the crossing. The ego vehicle is stopping."
+    assert m[5.1] == "The left car seems to start moving. The ego vehicle is stopping."
+    assert m[6.3] == "The left car is passing the crossing. The ego vehicle seems to start moving."
+    assert all("\n" not in k.memory and k.cot for k in clip.keyframes)
+    assert memory_text(ev, 9.0, 9.4).endswith("The ego vehicle is passing the crossing.")
+
+
+def test_two_car_mcq():
+    clip = curate_allway(make({"a": (1.8, 2.6, *LEFT)}))  # left car arrives 1.2 s before the ego
+    q = clip.mcq
+    assert len(q.options) == 3 and len(q.correct) == 1
+    assert q.options[q.correct[0]] == "The left car arrived at the crossing earlier."
+    tie = curate_allway(make({"a": (3.3, 5.0, *LEFT)})).mcq  # 0.3 s apart: a tie
+    assert tie.options[tie.correct[0]].startswith("Both arrived")
+    assert "Thus, the answer is" in tie.rationale
+
+
+def test_three_car_tie_has_several_correct_options():
+    clip = curate_allway(make({"a": (3.3, 5.0, *LEFT), "b": (5.0, 6.5, *RIGHT)}))
+    q = clip.mcq
+    assert len(q.options) == 6 and len(q.correct) == 2  # ego = left > right: two orders hold
+    import re
+    nums = {v: k for k, v in re.findall(r"(\d)\. (\w+ ?\w*) arrives", q.question)}
+    right = nums["right car"]
+    for i in q.correct:
+        assert q.options[i].endswith(right)  # the right car came last in every correct order
+
+
+def test_filter_reasons():
+    with pytest.raises(CurationSkip) as e:
+        curate_allway(make({"a": (9.0, 11.0, *LEFT)}))  # stops long after the ego left
+    assert e.value.reason == "no_cowait"
+    with pytest.raises(CurationSkip) as e:
+        curate_allway(make({"a": (-1.0, 5.0, *LEFT), "b": (-1.0, 7.0, *RIGHT)}))
+    assert e.value.reason == "several_stopped_at_start"
+
+
+def test_bad_tracks_are_named():
+    c = make({"a": (3.2, 5.0, *LEFT)})
+    v = c.agents.valid.copy()
+    v[0, 50:55] = False
+    with pytest.raises(CurationSkip) as e:
+        curate_allway(dataclasses.replace(c, agents=dataclasses.replace(c.agents, valid=v)))
+    assert e.value.reason == "track_gap" and "'a'" in e.value.detail
+    x = c.ego.xyz_m.copy()
+    x[40, 0] = np.nan
+    with pytest.raises(CurationSkip) as e:
+        curate_allway(dataclasses.replace(c, ego=dataclasses.replace(c.ego, xyz_m=x)))
+    assert e.value.reason == "invalid_tracks" and "ego.xyz_m[40]" in e.value.detail
+    roll = make({"a": (3.2, 5.0, *LEFT)})
+    xyz = roll.agents.xyz_m.copy()
+    xyz[0, :, :2] = straight(20.0, 20.0, 0.0, (60.0, -1.75))  # never stops
+    xyz[0, :5] = xyz[0, 5]  # ... but is not moving at the clip start either way: appears later
+    valid = np.ones((1, T), bool)
+    valid[0, :10] = False
+    with pytest.raises(CurationSkip) as e:
+        curate_allway(dataclasses.replace(roll, agents=dataclasses.replace(roll.agents, xyz_m=xyz, valid=valid)))
+    assert e.value.reason == "vehicle_never_stops"
+
+
+def test_deterministic_options():
+    a = curate_allway(make({"a": (3.3, 5.0, *LEFT), "b": (5.0, 6.5, *RIGHT)}), seed=1).mcq
+    b = curate_allway(make({"a": (3.3, 5.0, *LEFT), "b": (5.0, 6.5, *RIGHT)}), seed=1).mcq
+    assert a == b
