@@ -155,41 +155,51 @@ class CameraRenderer:
         cam, c, s = self._cam_pose(np.asarray(ego_xy, float), float(ego_yaw))
         img = Image.fromarray(self._ground(cam, c, s))
         draw = ImageDraw.Draw(img)
-        # gather every polygon's world vertices, transform them in one call
-        verts, polys = [], []  # polys: (vertex slice, colour, depth)
+        # gather every polygon's world vertices, transform and project them in one call
+        verts, polys = [], []  # polys: (first vertex, count, colour, depth)
         n = 0
         for b in boxes:
             corners = self._box_corners(b)
-            centre = corners.mean(0)
-            for face, shade in zip(self._FACES, self._SHADE):
-                pts = corners[list(face)]
-                fc = pts.mean(0)
-                if np.dot(fc - centre, cam - fc) <= 0:
-                    continue  # back face (a box face's outward normal points from the box centre)
-                verts.append(pts)
-                polys.append((slice(n, n + 4), np.clip(b.color * shade, 0, 255), float(np.linalg.norm(fc - cam))))
+            cy, sy = np.cos(b.yaw), np.sin(b.yaw)
+            l, w, h = b.lwh
+            bx, by, bz = b.xyz
+            # outward normals and face centres: top, front, right, back, left
+            normals = ((0.0, 0.0, 1.0), (cy, sy, 0.0), (sy, -cy, 0.0), (-cy, -sy, 0.0), (-sy, cy, 0.0))
+            half = (h / 2, l / 2, w / 2, l / 2, w / 2)
+            for face, shade, nrm, hd in zip(self._FACES, self._SHADE, normals, half):
+                fx, fy, fz = bx + nrm[0] * hd, by + nrm[1] * hd, bz + nrm[2] * hd
+                dx, dy, dz = cam[0] - fx, cam[1] - fy, cam[2] - fz
+                if nrm[0] * dx + nrm[1] * dy + nrm[2] * dz <= 0:
+                    continue  # back face
+                verts.append(corners[list(face)])
+                polys.append((n, 4, tuple(int(v) for v in np.clip(b.color * shade, 0, 255)), (dx * dx + dy * dy + dz * dz) ** 0.5))
                 n += 4
         for pole, octagon in self._signs():
             d = float(np.linalg.norm(octagon[0] - cam))
             verts += [pole, octagon]
-            polys.append((slice(n, n + 4), (120, 120, 120), d + 0.01))
-            polys.append((slice(n + 4, n + 12), (200, 20, 25), d))
+            polys.append((n, 4, (120, 120, 120), d + 0.01))
+            polys.append((n + 4, 8, (200, 20, 25), d))
             n += 12
         cc = self._to_cam(np.concatenate(verts), cam, c, s)
         front = cc[:, 0] >= 0.1
+        uv_all = self._project(np.where(front[:, None], cc, 1.0)).tolist()
+        front = front.tolist()
         W, H = self.k.width, self.k.height
-        for sl, col, _ in sorted(polys, key=lambda p: -p[2]):
-            f = front[sl]
-            if not f.any():
+        for i0, cnt, col, _ in sorted(polys, key=lambda p: -p[3]):
+            f = front[i0:i0 + cnt]
+            if not any(f):
                 continue
-            cp = cc[sl] if f.all() else self._clip_near(cc[sl])
-            if len(cp) < 3:
+            if all(f):
+                uv = uv_all[i0:i0 + cnt]
+            else:
+                cp = self._clip_near(cc[i0:i0 + cnt])
+                if len(cp) < 3:
+                    continue
+                uv = np.clip(self._project(cp), -4 * W, 5 * W).tolist()
+            us, vs = [p[0] for p in uv], [p[1] for p in uv]
+            if max(us) < 0 or min(us) > W or max(vs) < 0 or min(vs) > H:
                 continue
-            uv = self._project(cp)
-            if uv[:, 0].max() < 0 or uv[:, 0].min() > W or uv[:, 1].max() < 0 or uv[:, 1].min() > H:
-                continue
-            uv = np.clip(uv, -4 * W, 5 * W)
-            draw.polygon(list(map(tuple, uv.tolist())), fill=tuple(int(x) for x in col))
+            draw.polygon([(min(max(u, -4 * W), 5 * W), min(max(v, -4 * H), 5 * H)) for u, v in uv], fill=col)
         return np.asarray(img)
 
 
