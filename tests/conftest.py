@@ -35,3 +35,28 @@ def make_clip(clip_id: str = "clip-0", n_t: int = 120, speed: float = 5.0, n_age
 @pytest.fixture
 def clip() -> Clip:
     return make_clip()
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """A 10-clip all-way-stop dataset (6/2/2), built once per test session."""
+    from admemo.data.allway import BuildConfig, build
+    out = tmp_path_factory.mktemp("allway")
+    build(BuildConfig(out=out, clips=10, seed=5, shard_size=6))
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_model_factory(tiny_data):
+    """Builds a fresh random-weight tiny VLA (small sizes) with a tokenizer trained on tiny_data."""
+    import torch
+
+    from admemo.schema import read_clips
+    from admemo.training.sft import SFTConfig, build_model
+
+    clips = list(read_clips(tiny_data / "sft.parquet"))
+
+    def make(seed=0, **kw):
+        torch.manual_seed(seed)
+        return build_model(SFTConfig.tiny_preset(tiny=dict(hidden_size=32, num_layers=2, num_heads=2, intermediate_size=64, **kw)), clips)
+    return make

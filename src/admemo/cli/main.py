@@ -19,6 +19,13 @@ COMMANDS: dict[str, str | dict[str, str]] = {
         "stats": "admemo.data.stats:StatsCmd",
         "show": "admemo.data.stats:ShowCmd",
     },
+    "train": {
+        "sft": "admemo.training.sft:SFTConfig",
+        "rl": "admemo.training.rl.trainer:RLConfig",
+    },
+    "eval": "admemo.eval.evaluate:EvalConfig",
+    "reproduce": "admemo.eval.reproduce:ReproduceConfig",
+    "plot-training": "admemo.viz.curves:PlotTrainingCmd",
 }
 
 
@@ -39,8 +46,17 @@ def main(argv: list[str] | None = None):
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in table:
         print(_usage(prog, table))
         return 0 if argv and argv[0] in ("-h", "--help") else 2
-    name = argv[0]
-    cfg = tyro.cli(_load(table[name]), args=argv[1:], prog=f"{prog} {name}")
+    name, rest = argv[0], argv[1:]
+    cls = _load(table[name])
+    default = None
+    if hasattr(cls, "presets") and "--preset" in rest and not hasattr(cls, "preset"):
+        i = rest.index("--preset")
+        presets = cls.presets()
+        if i + 1 >= len(rest) or rest[i + 1] not in presets:
+            print(f"--preset takes one of {sorted(presets)}")
+            return 2
+        default, rest = presets[rest[i + 1]], rest[:i] + rest[i + 2:]
+    cfg = tyro.cli(cls, args=rest, prog=f"{prog} {name}", default=default)
     cfg.run()
     return 0
 

@@ -1,0 +1,86 @@
+"""The policy interface every backend implements, and the shared sampling loop.
+
+A prompt is text with one ``<|image|>`` placeholder per frame plus the frames themselves
+(``(F, H, W, 3)`` uint8) and an ``image_key``: prompts with the same key share one image encoding
+(the K rollouts of a clip step). Backends return per-token log-probabilities of the *tempered*
+distribution (logits / temperature) for sampled tokens; ``score`` recomputes them with gradients.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class PromptInput:
+    text: str
+    images: np.ndarray | None  # (F, H, W, 3) uint8
+    image_key: object = None
+
+
+@dataclass
+class Sample:
+    ids: list[int]
+    logps: list[float]
+    text: str
+
+    @property
+    def total_logp(self) -> float:
+        return float(sum(self.logps))
+
+
+class Policy(ABC, torch.nn.Module):
+    """A VLA that can sample responses and score given responses."""
+
+    @abstractmethod
+    def generate(self, prompts: list[PromptInput], temperature: float = 0.6, top_p: float = 0.98,
+                 max_new_tokens: int = 64, stop_text: tuple[str, ...] = (), generator: torch.Generator | None = None
+                 ) -> list[Sample]: ...
+
+    @abstractmethod
+    def score(self, prompts: list[PromptInput], responses: list[list[int]], temperature: float = 1.0
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-token log-probs (B, Lr) of ``responses`` (with grad) and their mask (B, Lr)."""
+
+    def forward(self, prompts: list[PromptInput], responses: list[list[int]], temperature: float = 1.0):
+        """``score`` as the module's forward, so DDP/FSDP wrappers synchronise its gradients."""
+        return self.score(prompts, responses, temperature)
+
+    @abstractmethod
+    def encode_response(self, text: str) -> list[int]: ...
+
+    @abstractmethod
+    def decode(self, ids: list[int]) -> str: ...
+
+    @abstractmethod
+    def save_pretrained(self, path) -> None: ...
+
+
+def sample_top_p(logits: torch.Tensor, temperature: float, top_p: float, generator: torch.Generator | None):
+    """Sample (B,) tokens from logits (B, V) with temperature and nucleus top-p.
+
+    Returns tokens and their log-probability under the tempered (untruncated) distribution.
+    temperature 0 means greedy.
+    """
+    if temperature <= 0:
+        tok = logits.argmax(-1)
+        return tok, torch.log_softmax(logits.float(), -1).gather(1, tok[:, None])[:, 0]
+    logp = torch.log_softmax(logits.float() / temperature, -1)
+    if top_p < 1.0:
+        # exact nucleus: sort only the top candidates when they already hold top_p of the mass
+        k = min(64, logp.shape[-1])
+        sp, idx = torch.topk(logp, k, -1)
+        if bool((sp.exp().sum(-1) < top_p).any()):
+            sp, idx = torch.sort(logp, -1, descending=True)
+        cum = sp.exp().cumsum(-1)
+        drop = cum - sp.exp() > top_p  # keep the smallest prefix whose mass reaches top_p
+        sp = sp.masked_fill(drop, float("-inf"))
+        choice = torch.multinomial(torch.softmax(sp, -1), 1, generator=generator)
+        tok = idx.gather(1, choice)[:, 0]
+    else:
+        tok = torch.multinomial(logp.exp(), 1, generator=generator)[:, 0]
+    return tok, logp.gather(1, tok[:, None])[:, 0]

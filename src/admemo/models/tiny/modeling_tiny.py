@@ -1,0 +1,179 @@
+"""The tiny VLA: a small CNN image encoder feeding visual tokens into a Llama-style decoder.
+
+Each ``<|image|>`` placeholder in a prompt stands for ``visual_tokens_per_frame`` positions whose
+embeddings are the CNN's outputs for that frame. Prompts are left-padded; generation uses the
+decoder's KV cache. The image encoding of prompts that share an ``image_key`` is computed once.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+from transformers import LlamaConfig, LlamaForCausalLM
+
+from admemo.agent.grammar import IMAGE
+from admemo.models.base import Policy, PromptInput, Sample, sample_top_p
+from admemo.models.tiny.configuration_tiny import TinyVLAConfig
+from admemo.models.tiny.tokenizer import TextCodec
+
+
+class ImageEncoder(nn.Module):
+    """(N, 3, H, W) float in [0, 1] -> (N, V, D) with V = 4 (a 2 x 2 grid)."""
+
+    def __init__(self, d: int, v: int):
+        super().__init__()
+        g = int(round(v**0.5))
+        self.net = nn.Sequential(  # 4x4 patchify, then two strided convs: cheap on a CPU
+            nn.Conv2d(3, 32, 4, stride=4), nn.GELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.GELU(),
+            nn.Conv2d(64, 64, 3, stride=2, padding=1), nn.GELU(),
+            nn.AdaptiveAvgPool2d((g, g)))
+        self.proj = nn.Linear(64, d)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.net(x)  # (N, 64, g, g)
+        return self.proj(f.flatten(2).transpose(1, 2))
+
+
+class TinyVLA(Policy):
+    def __init__(self, config: TinyVLAConfig, codec: TextCodec):
+        super().__init__()
+        config.vocab_size = codec.vocab_size
+        self.config, self.codec = config, codec
+        self.vision = ImageEncoder(config.hidden_size, config.visual_tokens_per_frame)
+        lc = LlamaConfig(vocab_size=codec.vocab_size, hidden_size=config.hidden_size,
+                         intermediate_size=config.intermediate_size, num_hidden_layers=config.num_layers,
+                         num_attention_heads=config.num_heads, num_key_value_heads=config.num_heads,
+                         max_position_embeddings=config.max_positions, pad_token_id=codec.pad_id,
+                         bos_token_id=codec.bos_id, eos_token_id=codec.eos_id, tie_word_embeddings=True)
+        self.lm = LlamaForCausalLM(lc)
+        self.image_id = codec.special[IMAGE]
+
+    # -- parameters groups (two learning rates in SFT) ----------------------------------------
+    def vision_parameters(self):
+        return list(self.vision.parameters())
+
+    def language_parameters(self):
+        return list(self.lm.parameters())
+
+    # -- text ---------------------------------------------------------------------------------
+    def encode_response(self, text: str) -> list[int]:
+        return self.codec.encode(text)
+
+    def decode(self, ids) -> str:
+        return self.codec.decode(ids)
+
+    def _prompt_ids(self, text: str) -> list[int]:
+        ids = []
+        for tok in self.codec.encode(text):
+            ids.extend([tok] * (self.config.visual_tokens_per_frame if tok == self.image_id else 1))
+        return ids
+
+    # -- embeddings ---------------------------------------------------------------------------
+    def _images(self, prompts: list[PromptInput]) -> list[torch.Tensor | None]:
+        """Visual tokens per prompt, (F * V, D); computed once per image_key."""
+        cache: dict = {}
+        out = []
+        dev = self.lm.device
+        for p in prompts:
+            if p.images is None:
+                out.append(None)
+                continue
+            key = p.image_key if p.image_key is not None else id(p)
+            if key not in cache:
+                x = torch.from_numpy(np.ascontiguousarray(p.images)).to(dev).permute(0, 3, 1, 2).float() / 255.0
+                cache[key] = self.vision(x).flatten(0, 1)
+            out.append(cache[key])
+        return out
+
+    def _embed(self, ids: torch.Tensor, visual: list[torch.Tensor | None]) -> torch.Tensor:
+        emb = self.lm.get_input_embeddings()(ids)
+        is_img = ids == self.image_id
+        if is_img.any():
+            rows = []
+            for b, v in enumerate(visual):
+                n = int(is_img[b].sum())
+                if n:
+                    if v is None or v.shape[0] != n:
+                        raise ValueError(f"prompt {b} has {n} image positions but {0 if v is None else v.shape[0]} visual tokens")
+                    rows.append(v)
+            emb = emb.masked_scatter(is_img[..., None], torch.cat(rows).to(emb.dtype))
+        return emb
+
+    def _left_pad(self, seqs: list[list[int]]):
+        L = max(len(s) for s in seqs)
+        ids = torch.full((len(seqs), L), self.codec.pad_id, dtype=torch.long)
+        mask = torch.zeros((len(seqs), L), dtype=torch.long)
+        for i, s in enumerate(seqs):
+            ids[i, L - len(s):] = torch.tensor(s)
+            mask[i, L - len(s):] = 1
+        return ids.to(self.lm.device), mask.to(self.lm.device)
+
+    # -- generation ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def generate(self, prompts, temperature=0.6, top_p=0.98, max_new_tokens=64, stop_text=(), generator=None):
+        stop_ids = {self.codec.eos_id} | {self.codec.special[t] for t in stop_text if t in self.codec.special}
+        ids, mask = self._left_pad([self._prompt_ids(p.text) for p in prompts])
+        emb = self._embed(ids, self._images(prompts))
+        pos = (mask.cumsum(1) - 1).clamp(min=0)
+        out = self.lm(inputs_embeds=emb, attention_mask=mask, position_ids=pos, use_cache=True)
+        past, logits = out.past_key_values, out.logits[:, -1]
+        B = len(prompts)
+        done = torch.zeros(B, dtype=torch.bool, device=ids.device)
+        toks, lps = [[] for _ in range(B)], [[] for _ in range(B)]
+        nxt_pos = pos[:, -1:] + 1
+        for _ in range(max_new_tokens):
+            tok, lp = sample_top_p(logits, temperature, top_p, generator)
+            for b in torch.nonzero(~done).flatten().tolist():
+                toks[b].append(int(tok[b]))
+                lps[b].append(float(lp[b]))
+                if int(tok[b]) in stop_ids:
+                    done[b] = True
+            if bool(done.all()):
+                break
+            mask = torch.cat([mask, torch.ones((B, 1), dtype=mask.dtype, device=mask.device)], 1)
+            out = self.lm(inputs_embeds=self.lm.get_input_embeddings()(tok[:, None]), attention_mask=mask,
+                          position_ids=nxt_pos, past_key_values=past, use_cache=True)
+            past, logits = out.past_key_values, out.logits[:, -1]
+            nxt_pos = nxt_pos + 1
+        return [Sample(t, l, self.codec.decode(t)) for t, l in zip(toks, lps)]
+
+    # -- scoring (training) -------------------------------------------------------------------
+    def score(self, prompts, responses, temperature=1.0):
+        seqs = [self._prompt_ids(p.text) + list(r) for p, r in zip(prompts, responses)]
+        ids, mask = self._left_pad(seqs)
+        emb = self._embed(ids, self._images(prompts))
+        pos = (mask.cumsum(1) - 1).clamp(min=0)
+        Lr = max(len(r) for r in responses)
+        # responses are right-aligned (left padding): only the last Lr + 1 positions need logits
+        logits = self.lm(inputs_embeds=emb, attention_mask=mask, position_ids=pos, logits_to_keep=Lr + 1).logits[:, :-1]
+        logp = torch.log_softmax(logits.float() / temperature, -1).gather(2, ids[:, -Lr:, None])[..., 0]
+        rmask = torch.zeros((len(seqs), Lr), dtype=torch.bool, device=ids.device)
+        for i, r in enumerate(responses):
+            rmask[i, Lr - len(r):] = True
+        return logp, rmask
+
+    # -- persistence --------------------------------------------------------------------------
+    def save_pretrained(self, path) -> None:
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        self.config.save(path / "config.json")
+        self.codec.save(str(path / "tokenizer.json"))
+        sd = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        sd.pop("lm.lm_head.weight", None)  # tied to the input embeddings
+        save_file(sd, str(path / "model.safetensors"))
+
+    @classmethod
+    def from_pretrained(cls, path) -> "TinyVLA":
+        path = Path(path)
+        cfg = TinyVLAConfig.load(path / "config.json")
+        model = cls(cfg, TextCodec.load(str(path / "tokenizer.json"), cfg.n_bins))
+        missing, unexpected = model.load_state_dict(load_file(str(path / "model.safetensors")), strict=False)
+        if unexpected or [m for m in missing if m != "lm.lm_head.weight"]:
+            raise ValueError(f"{path}: checkpoint does not match the config (missing {missing}, unexpected {unexpected})")
+        model.lm.tie_weights()
+        return model

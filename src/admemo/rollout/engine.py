@@ -1,0 +1,140 @@
+"""Batched semi-closed-loop rollouts (Sec. 3.2): open-loop in control, closed-loop in memory.
+
+For a batch of clips and K rollouts each: at every keyframe the frames and the past trajectory are
+replayed from the log (identical across the K rollouts, so the image encoding is shared through the
+prompt's ``image_key``), while each rollout's prompt carries the memory it wrote itself. All
+(clip, rollout) prompts of a step go to the policy in one ``generate`` call. At the end each rollout
+answers the clip's question. Everything RL needs is recorded per (clip, rollout, step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from admemo.agent.grammar import TRAJ_END, TRAJ_START, parse_answer, parse_driving
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, current_speed, driving_prompt, vqa_prompt
+from admemo.metrics.core import ade_per_rollout
+from admemo.models.base import Policy, PromptInput
+from admemo.schema.clip import Clip
+from admemo.training.rl.core import BLOCK_MEM, BLOCK_TRAJ, BLOCK_VQA
+
+
+@dataclass
+class StepRecord:
+    """One generated response. step = -1 for the VQA answer."""
+
+    clip: int
+    rollout: int
+    step: int
+    prompt: PromptInput
+    ids: list[int]
+    logps: list[float]
+    blocks: list[int]
+    status: dict
+    traj_xy: np.ndarray | None = None  # (64, 2) decoded trajectory, ego frame
+    reward: float = 0.0
+    answer: int = -1  # chosen option (VQA), -1 unparsed
+
+
+@dataclass
+class RolloutResult:
+    clips: list[Clip]
+    k: int
+    records: list[StepRecord] = field(default_factory=list)
+
+    def driving(self, c: int) -> list[StepRecord]:
+        return [r for r in self.records if r.clip == c and r.step >= 0]
+
+    def rewards(self, c: int) -> tuple[np.ndarray, np.ndarray]:
+        """r_drive (K, n) and r_vqa (K,) of clip c."""
+        n = len(self.clips[c].keyframes)
+        rd, rv = np.zeros((self.k, n)), np.zeros(self.k)
+        for r in self.records:
+            if r.clip == c:
+                if r.step >= 0:
+                    rd[r.rollout, r.step] = r.reward
+                else:
+                    rv[r.rollout] = r.reward
+        return rd, rv
+
+
+def driving_reward(traj: np.ndarray | None, gt: np.ndarray) -> float:
+    """max(-0.2 ADE, -1); an undecodable trajectory gets the floor -1."""
+    if traj is None:
+        return -1.0
+    return float(max(-0.2 * ade_per_rollout(traj[None], gt)[0], -1.0))
+
+
+def block_labels(policy: Policy, ids: list[int], mode: str) -> list[int]:
+    """Per-token blocks: VQA answers -> answer block; in driving, <|traj_future_start|>..end -> trajectory."""
+    if mode == "vqa":
+        return [BLOCK_VQA] * len(ids)
+    t_start, t_end = policy.encode_response(TRAJ_START)[0], policy.encode_response(TRAJ_END)[0]
+    out, in_traj = [], False
+    for i in ids:
+        if i == t_start:
+            in_traj = True
+        out.append(BLOCK_TRAJ if in_traj else BLOCK_MEM)
+        if i == t_end:
+            in_traj = False
+    return out
+
+
+def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, temperature: float = 0.6,
+                 top_p: float = 0.98, generator: torch.Generator | None = None, max_new_tokens: int = 64,
+                 vqa: bool = True) -> RolloutResult:
+    res = RolloutResult(clips, k)
+    frames = [ClipFrames(c) for c in clips]
+    memory = [[[] for _ in range(k)] for _ in clips]  # memory[c][i] entries, oldest first
+    n_max = max(len(c.keyframes) for c in clips)
+    A = spec.action_space
+    for j in range(n_max):
+        jobs = [(c, i) for c, clip in enumerate(clips) if j < len(clip.keyframes) for i in range(k)]
+        prompts = [driving_prompt(spec, clips[c], frames[c], j, _entries(spec, clips[c], memory[c][i], j))
+                   for c, i in jobs]
+        outs = policy.generate(prompts, temperature, top_p, max_new_tokens, STOP["driving"], generator)
+        for (c, i), p, o in zip(jobs, prompts, outs):
+            clip = clips[c]
+            parsed = parse_driving(o.text, A.n_tokens, A.n_bins)
+            traj = A.decode(np.array(parsed.traj_ids), current_speed(spec, clip, j)) if parsed.traj_ids else None
+            rec = StepRecord(c, i, j, p, o.ids, o.logps, block_labels(policy, o.ids, "driving"), parsed.status, traj)
+            rec.reward = driving_reward(traj, clip.keyframes[j].future_xy_m)
+            res.records.append(rec)
+            memory[c][i].append(parsed.cot if spec.memory_mode == "cot" else parsed.memory)
+    if vqa:
+        jobs = [(c, i) for c, clip in enumerate(clips) if clip.mcq is not None for i in range(k)]
+        prompts = [vqa_prompt(spec, clips[c], frames[c], _entries(spec, clips[c], memory[c][i], len(clips[c].keyframes)))
+                   for c, i in jobs]
+        outs = policy.generate(prompts, temperature, top_p, max_new_tokens, STOP["vqa"], generator) if jobs else []
+        for (c, i), p, o in zip(jobs, prompts, outs):
+            q = clips[c].mcq
+            parsed = parse_answer(o.text, len(q.options))
+            ans = ord(parsed.answer) - ord("A") if parsed.answer else -1
+            rec = StepRecord(c, i, -1, p, o.ids, o.logps, block_labels(policy, o.ids, "vqa"), parsed.status, answer=ans)
+            rec.reward = float(ans in q.correct)
+            res.records.append(rec)
+    return res
+
+
+def _entries(spec: AgentSpec, clip: Clip, own: list, j: int) -> list:
+    """The memory a rollout sees at step j: its own (ours / cot), curated (reference) or none."""
+    if spec.memory_mode == "none":
+        return []
+    if spec.memory_mode == "reference":
+        return [kf.cot if spec.reference_kind == "cot" else kf.memory for kf in clip.keyframes[:j]]
+    return own[:j]
+
+
+def naive_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, **kw) -> RolloutResult:
+    """Baseline for the benchmark: each rollout generated alone (no batching, no shared encoding)."""
+    res = RolloutResult(clips, k)
+    for c, clip in enumerate(clips):
+        for i in range(k):
+            one = run_rollouts(policy, spec, [clip], 1, **kw)
+            for r in one.records:
+                r.clip, r.rollout = c, i
+                res.records.append(r)
+    return res

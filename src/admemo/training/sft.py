@@ -1,0 +1,203 @@
+"""SFT stage (Sec. 3.2, eq. 2): driving (CoT + memory + trajectory), memory writing (c1), VQA (c2).
+
+Loss on response tokens only: ``sum_s w_s * NLL_s / sum_s n_tokens_s`` over the global batch
+(w = 1 driving, c1 memory writing, c2 VQA), i.e. eq. 2's weighted log-likelihood normalised per
+token for a stable learning rate. AdamW with two learning rates (vision encoder vs language model),
+cosine schedule with linear warm-up and a minimum factor, gradient clipping, bf16 autocast on GPU.
+Data parallel when launched with ``torchrun``/``accelerate launch`` (WORLD_SIZE > 1): each rank takes
+its slice of every global batch and the loss is normalised by the global token count, so N ranks
+make the same update as one process. Checkpoints are atomic and ``--resume`` continues exactly.
+
+Departure from the paper: the tiny preset replaces Table 7's values for CPU (documented in
+``SFTConfig.tiny``); the memory-writing weight c1 defaults to 0 as the paper's all-way-stop setting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from admemo.agent.prompts import AgentSpec, ClipFrames
+from admemo.schema.io import read_clips
+from admemo.training.common import (MetricLogger, cosine_with_warmup, load_trainer_state, save_checkpoint,
+                                    seed_everything, set_rng_state, write_json)
+from admemo.training.samples import clip_samples, corpus
+
+
+@dataclass
+class SFTConfig:
+    """``admemo train sft``: supervised fine-tuning on the joint loss (eq. 2)."""
+
+    data: Path = Path("data/allway")
+    """Dataset directory (reads sft.parquet)."""
+    out: Path = Path("runs/sft")
+    memory_mode: Literal["none", "cot", "ours"] = "ours"
+    init: Path | None = None
+    """Start from this saved model (tiny or hf directory); default: a new tiny VLA."""
+    backend: Literal["tiny", "hf"] = "tiny"
+    window: int = 50
+    """Memory horizon T (entries)."""
+    epochs: float = 2.0
+    batch_size: int = 128
+    lr_lm: float = 1e-4
+    lr_vision: float = 1e-5
+    betas: tuple[float, float] = (0.9, 0.95)
+    eps: float = 1e-8
+    weight_decay: float = 0.1
+    warmup_steps: int = 100
+    min_lr_factor: float = 0.01
+    grad_clip: float = 1.0
+    c1: float = 0.0
+    """Memory-writing weight (1 for general driving, 0 for all-way stop)."""
+    c2: float = 10.0
+    """VQA weight."""
+    max_clips: int | None = None
+    save_every: int = 200
+    max_steps: int | None = None
+    """Stop after this many optimiser steps (for tests and resume checks)."""
+    stop_after: int | None = None
+    """Leave after this many steps with a checkpoint, as if killed (the schedule keeps its full length)."""
+    resume: bool = False
+    seed: int = 0
+    tiny: dict[str, int] = field(default_factory=dict)
+    """Overrides of the tiny model's config (TinyVLAConfig fields)."""
+
+    @classmethod
+    def presets(cls) -> dict:
+        """Named defaults for ``--preset``: ``tiny`` (CPU); without it the defaults are the paper's (Table 7)."""
+        return {"tiny": cls.tiny_preset()}
+
+    @staticmethod
+    def tiny_preset(**kw) -> "SFTConfig":
+        """CPU preset for the tiny VLA: larger learning rates, small batch, short warm-up, window 30."""
+        base = dict(batch_size=32, lr_lm=2e-3, lr_vision=2e-3, warmup_steps=20, weight_decay=0.01, window=30)
+        base.update(kw)
+        return SFTConfig(**base)
+
+    def run(self) -> Path:
+        return train_sft(self)
+
+
+def _dist():
+    ws = int(os.environ.get("WORLD_SIZE", "1"))
+    if ws > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return (torch.distributed.get_rank(), ws) if ws > 1 else (0, 1)
+
+
+def build_model(cfg, clips):
+    """A new tiny VLA with a tokenizer trained on these clips' text, or a saved model."""
+    from admemo.models.loading import load_policy
+    if cfg.init is not None:
+        return load_policy(cfg.init)
+    if cfg.backend != "tiny":
+        raise ValueError("the hf backend needs --init pointing at a local model directory")
+    from admemo.models.tiny.configuration_tiny import TinyVLAConfig
+    from admemo.models.tiny.modeling_tiny import TinyVLA
+    from admemo.models.tiny.tokenizer import TextCodec, build_tokenizer
+    tc = TinyVLAConfig(**cfg.tiny)
+    specs = [AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, m, cfg.window) for m in ("ours", "cot")]
+    return TinyVLA(tc, TextCodec(build_tokenizer(corpus(specs, clips), tc.n_bins), tc.n_bins))
+
+
+def spec_for(model, memory_mode: str, window: int, reference_kind: str = "memory") -> AgentSpec:
+    c = model.config
+    return AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride, memory_mode, window, reference_kind)
+
+
+def train_sft(cfg: SFTConfig) -> Path:
+    rank, world = _dist()
+    seed_everything(cfg.seed)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    clips = list(itertools.islice(read_clips(cfg.data / "sft.parquet"), cfg.max_clips))
+    if not clips:
+        raise ValueError(f"no SFT clips in {cfg.data / 'sft.parquet'}")
+    ckpt = cfg.out / "checkpoint"
+    resuming = cfg.resume and ckpt.exists()
+    if resuming:
+        cfg = dataclasses.replace(cfg, init=ckpt)
+    model = build_model(cfg, clips)
+    spec = spec_for(model, cfg.memory_mode, cfg.window)
+    dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
+    model.to(dev)
+    frames = [ClipFrames(c) for c in clips]
+    index = [(ci, si) for ci, c in enumerate(clips) for si in range(len(clip_samples(spec, c, cfg.c1, cfg.c2, frames[ci])))]
+    steps_per_epoch = max(1, len(index) // cfg.batch_size)
+    total = int(np.ceil(cfg.epochs * steps_per_epoch)) if cfg.max_steps is None else min(cfg.max_steps, int(np.ceil(cfg.epochs * steps_per_epoch)))
+    opt = torch.optim.AdamW([{"params": model.vision_parameters(), "lr": cfg.lr_vision},
+                             {"params": model.language_parameters(), "lr": cfg.lr_lm}],
+                            betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: cosine_with_warmup(s, total, cfg.warmup_steps, cfg.min_lr_factor))
+    step = 0
+    if resuming:
+        st = load_trainer_state(ckpt)
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        step = st["step"]
+        set_rng_state(st["rng"])
+    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else None
+    logger = MetricLogger(cfg.out, resume=resuming) if rank == 0 else None
+    write_json(cfg.out / "sft_config.json", {k: str(v) for k, v in dataclasses.asdict(cfg).items()})
+    cache: dict = {}
+
+    def sample(ci, si):
+        if ci not in cache:
+            if len(cache) > 256:
+                cache.clear()
+            cache[ci] = clip_samples(spec, clips[ci], cfg.c1, cfg.c2, frames[ci])
+        return cache[ci][si]
+
+    bar = tqdm(total=total, initial=step, desc=f"sft[{cfg.memory_mode}]", disable=rank != 0)
+    amp = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
+    t0 = time.perf_counter()
+    while step < total:
+        epoch, b = divmod(step, steps_per_epoch)
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
+        batch = [sample(*index[i]) for i in order[b * cfg.batch_size:(b + 1) * cfg.batch_size]]
+        local = batch[rank::world]
+        ntok_local = torch.tensor(float(sum(len(model.encode_response(s.target)) for s in local)), device=dev)
+        ntok = ntok_local.clone()
+        if world > 1:
+            torch.distributed.all_reduce(ntok)
+        with amp:
+            logp, mask = (ddp or model)([s.prompt for s in local], [model.encode_response(s.target) for s in local])
+        w = torch.tensor([s.weight for s in local], device=dev, dtype=logp.dtype)
+        nll = -(logp * mask).sum(1)
+        loss = (w * nll).sum() / ntok * world  # DDP averages gradients over ranks
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+        sched.step()
+        step += 1
+        if logger:
+            with torch.no_grad():
+                kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa")}
+                per_tok = (nll / mask.sum(1).clamp(min=1)).detach()
+                logger.log(step, {"loss": float(loss.detach()) / world, "grad_norm": float(gn),
+                                  "lr": sched.get_last_lr()[-1], "tokens_per_s": float(ntok) * step / (time.perf_counter() - t0),
+                                  **{f"nll_{k}": float(per_tok[v].mean()) if v else float("nan") for k, v in kinds.items()}})
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(loss.detach()) / world:.3f}")
+        stop = cfg.stop_after is not None and step >= cfg.stop_after
+        if rank == 0 and (step % cfg.save_every == 0 or step == total or stop):
+            save_checkpoint(cfg.out, model, opt, sched, step, {"memory_mode": cfg.memory_mode, "window": cfg.window})
+        if stop:
+            bar.close()
+            return cfg.out / "checkpoint"
+    bar.close()
+    if rank == 0:
+        model.save_pretrained(cfg.out / "model")
+        logger.close()
+    if world > 1:
+        torch.distributed.barrier()
+    return cfg.out / "model"

@@ -1,0 +1,33 @@
+"""A reduced `admemo reproduce` end to end (data -> SFT -> RL -> eval -> tables), then resume and `eval`."""
+
+import json
+
+import pytest
+
+from admemo.eval.evaluate import EvalConfig, evaluate
+from admemo.eval.reproduce import ReproduceConfig, reproduce
+
+SMALL = dict(hidden_size=32, num_layers=2, num_heads=2, intermediate_size=64)
+
+
+@pytest.mark.slow
+def test_reduced_reproduce(tmp_path):
+    ov = dict(clips=10, window=8, horizons=(2,), horizon_clips=1,
+              sft=dict(epochs=1.0, max_steps=3, tiny=SMALL, batch_size=8),
+              rl=dict(steps=1, clips_per_step=2, k=2, max_new_tokens=10, accum_rows=64, micro_batch=32),
+              eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20))
+    out = tmp_path / "r"
+    res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
+    for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
+        assert (out / f).exists(), f
+    assert len(res) == 10  # 5 SFT rows, 3 RL rows, 2 more ablation rows
+    tables = (out / "tables.md").read_text()
+    assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" in tables and "Decode" in tables
+    # resume: every stage is skipped and the results are the same
+    again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
+    assert json.dumps(again, sort_keys=True) == json.dumps(res, sort_keys=True)
+    # `admemo eval` on a checkpoint of the run reproduces its numbers
+    first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]
+    r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
+                            rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20, name="rl_ours_dacapo"))
+    assert json.dumps(r["metrics"], sort_keys=True) == json.dumps(first, sort_keys=True)

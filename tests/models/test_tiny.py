@@ -1,0 +1,65 @@
+import numpy as np
+import torch
+
+from admemo.agent.grammar import MEM_END, TRAJ_START, render_driving
+from admemo.models.loading import load_policy
+from admemo.schema import read_clips
+from admemo.training.samples import clip_samples
+from admemo.training.sft import spec_for
+
+
+def _samples(model, tiny_data, n=3):
+    clip = next(read_clips(tiny_data / "sft.parquet"))
+    return clip_samples(spec_for(model, "ours", 30), clip)[:n]
+
+
+def test_tokenizer_atomic_specials_and_roundtrip(tiny_model_factory):
+    m = tiny_model_factory()
+    text = render_driving("Stay stopped.", "The left car stays still. The ego vehicle is stopping.", [3, 17, 0, 127])
+    ids = m.encode_response(text)
+    assert m.decode(ids) == text
+    assert m.codec.special[TRAJ_START] in ids and m.codec.special[MEM_END] in ids
+    traj = [i for i in ids if m.codec.traj_base <= i < m.codec.traj_base + m.config.n_bins]
+    assert [i - m.codec.traj_base for i in traj] == [3, 17, 0, 127]
+    mem_ids = m.codec.encode(" The left car stays still.")
+    assert len(mem_ids) <= 3  # phrase-level BPE: a sentence is a few tokens
+
+
+def test_generate_logps_match_score(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    s = _samples(m, tiny_data, 2)
+    out = m.generate([x.prompt for x in s], temperature=1.0, top_p=1.0, max_new_tokens=6,
+                     generator=torch.Generator().manual_seed(0))
+    lp, mask = m.score([x.prompt for x in s], [o.ids for o in out])
+    for b, o in enumerate(out):
+        np.testing.assert_allclose(lp[b][mask[b]].detach().numpy(), o.logps, atol=1e-4)
+
+
+def test_save_load_roundtrip(tiny_model_factory, tiny_data, tmp_path):
+    m = tiny_model_factory()
+    s = _samples(m, tiny_data)
+    m.save_pretrained(tmp_path / "m")
+    m2 = load_policy(tmp_path / "m")
+    r = [m.encode_response(x.target) for x in s]
+    a, _ = m.score([x.prompt for x in s], r)
+    b, _ = m2.score([x.prompt for x in s], r)
+    torch.testing.assert_close(a, b)
+    assert m2.lm.lm_head.weight.data_ptr() == m2.lm.get_input_embeddings().weight.data_ptr()  # still tied
+
+
+def test_image_encoding_shared_by_key(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    s = _samples(m, tiny_data, 1)[0]
+    calls = []
+    h = m.vision.register_forward_hook(lambda *a: calls.append(1))
+    m.generate([s.prompt] * 4, max_new_tokens=2)
+    h.remove()
+    assert len(calls) == 1
+
+
+def test_sampling_is_seeded(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    s = _samples(m, tiny_data, 2)
+    a = m.generate([x.prompt for x in s], max_new_tokens=8, generator=torch.Generator().manual_seed(3))
+    b = m.generate([x.prompt for x in s], max_new_tokens=8, generator=torch.Generator().manual_seed(3))
+    assert [x.ids for x in a] == [x.ids for x in b]

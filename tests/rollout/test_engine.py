@@ -1,0 +1,45 @@
+import torch
+
+from admemo.rollout.engine import naive_rollouts, run_rollouts
+from admemo.schema import read_clips
+from admemo.training.rl.core import BLOCK_MEM, BLOCK_TRAJ, BLOCK_VQA
+from admemo.training.sft import spec_for
+
+
+def test_k_rollouts_with_their_own_memories(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    clips = list(read_clips(tiny_data / "test.parquet"))
+    spec = spec_for(m, "ours", 30)
+    res = run_rollouts(m, spec, clips, 3, generator=torch.Generator().manual_seed(0), max_new_tokens=12)
+    n = sum(len(c.keyframes) for c in clips)
+    assert len(res.records) == 3 * n + 3 * len(clips)
+    step1 = [r for r in res.records if r.clip == 0 and r.step == 2]
+    assert len({r.prompt.text for r in step1}) > 1  # each rollout sees the memory it wrote
+    assert len({r.prompt.image_key for r in step1}) == 1  # ... over the same replayed frames
+    vqa = [r for r in res.records if r.step < 0]
+    assert all(set(r.blocks) == {BLOCK_VQA} for r in vqa)
+    assert all(set(r.blocks) <= {BLOCK_MEM, BLOCK_TRAJ} for r in res.records if r.step >= 0)
+    rd, rv = res.rewards(0)
+    assert rd.shape == (3, len(clips[0].keyframes)) and ((rd >= -1) & (rd <= 0)).all()
+
+
+def test_memory_modes(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    clip = next(read_clips(tiny_data / "test.parquet"))
+    ref = run_rollouts(m, spec_for(m, "reference", 30), [clip], 2, max_new_tokens=4, vqa=False)
+    p = [r.prompt.text for r in ref.records if r.step == 3]
+    assert p[0] == p[1] and clip.keyframes[2].memory in p[0]  # curated memory, newest first
+    none = run_rollouts(m, spec_for(m, "none", 30), [clip], 1, max_new_tokens=4, vqa=False)
+    assert all("Memory:" not in r.prompt.text for r in none.records)
+
+
+def test_batched_equals_naive_when_greedy(tiny_model_factory, tiny_data):
+    m = tiny_model_factory()
+    clips = list(read_clips(tiny_data / "test.parquet"))
+    spec = spec_for(m, "ours", 30)
+    a = run_rollouts(m, spec, clips, 2, temperature=0.0, max_new_tokens=10)
+    b = naive_rollouts(m, spec, clips, 2, temperature=0.0, max_new_tokens=10)
+    key = lambda r: (r.clip, r.rollout, r.step)  # noqa: E731
+    ra, rb = sorted(a.records, key=key), sorted(b.records, key=key)
+    same = sum(x.ids == y.ids for x, y in zip(ra, rb))
+    assert same / len(ra) > 0.9  # left padding changes float rounding only

@@ -1,0 +1,55 @@
+import csv
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from admemo.training.sft import SFTConfig, train_sft
+
+SMALL = dict(hidden_size=32, num_layers=2, num_heads=2, intermediate_size=64)
+
+
+def _losses(run):
+    with open(run / "metrics.csv") as f:
+        return [(int(r["step"]), float(r["loss"])) for r in csv.DictReader(f)]
+
+
+def _cfg(tiny_data, out, **kw):
+    base = dict(data=tiny_data, out=out, batch_size=8, epochs=1.0, max_steps=6, save_every=100, tiny=SMALL,
+                warmup_steps=2, max_clips=4)
+    base.update(kw)
+    return SFTConfig.tiny_preset(**base)
+
+
+@pytest.mark.slow
+def test_sft_learns_and_resumes_exactly(tiny_data, tmp_path):
+    train_sft(_cfg(tiny_data, tmp_path / "a"))
+    full = _losses(tmp_path / "a")
+    assert full[-1][1] < full[0][1]  # the joint loss goes down
+    train_sft(_cfg(tiny_data, tmp_path / "b", stop_after=3))
+    assert (tmp_path / "b" / "checkpoint" / "model.safetensors").exists()
+    train_sft(_cfg(tiny_data, tmp_path / "b", resume=True))
+    resumed = _losses(tmp_path / "b")
+    assert [s for s, _ in resumed] == [1, 2, 3, 4, 5, 6]
+    for (s, a), (_, b) in zip(full, resumed):
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-7), s
+
+
+@pytest.mark.slow
+def test_two_gloo_processes_equal_one(tiny_data, tmp_path):
+    args = ["train", "sft", "--preset", "tiny", "--data", str(tiny_data), "--batch-size", "8", "--max-steps", "1",
+            "--max-clips", "3", "--tiny", "hidden_size", "32", "num_layers", "2", "num_heads", "2", "intermediate_size", "64"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    one, two = tmp_path / "one", tmp_path / "two"
+    subprocess.run([sys.executable, "-m", "admemo.cli.main", *args, "--out", str(one)], check=True, env=env,
+                   capture_output=True)
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+                        "-m", "admemo.cli.main", *args, "--out", str(two)], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    a, b = load_file(str(one / "model" / "model.safetensors")), load_file(str(two / "model" / "model.safetensors"))
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=2e-6, rtol=1e-4)
+    assert _losses(one)[0][1] == pytest.approx(_losses(two)[0][1], rel=1e-4)
