@@ -20,6 +20,7 @@ def test_truncated_and_bad_outputs():
     assert parse_driving(render_driving("c", "m", [1, 2, 3]), 4, 10).status["traj"] == "bad"  # too few
     assert parse_driving(render_driving("c", "m", [1, 2, 3, 11]), 4, 10).status["traj"] == "bad"  # out of range
     assert parse_driving(render_driving("c", "m <|cot_start|>", [1, 2, 3, 4]), 4, 10).status["memory"] == "bad"
+    assert parse_driving(render_driving("c <|image|>", "m", [1, 2, 3, 4]), 4, 10).status["cot"] == "bad"  # never re-enters a prompt
     assert parse_driving("garbage", 4, 10).status == {"cot": "missing", "memory": "missing", "traj": "missing"}
 
 

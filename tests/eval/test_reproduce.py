@@ -20,7 +20,7 @@ def test_reduced_reproduce(tmp_path):
     res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
         assert (out / f).exists(), f
-    assert len(res) == 10  # 5 SFT rows, 3 RL rows, 2 more ablation rows
+    assert len(res) == 11  # 5 SFT rows, 3 RL rows, 3 ablation rows
     tables = (out / "tables.md").read_text()
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" in tables and "Decode" in tables
     # resume: every stage is skipped and the results are the same

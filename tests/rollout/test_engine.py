@@ -1,9 +1,50 @@
+import numpy as np
 import torch
 
+from admemo.agent.grammar import SPECIAL_TOKENS, render_answer, render_driving
+from admemo.models.base import Sample
 from admemo.rollout.engine import naive_rollouts, run_rollouts
 from admemo.schema import read_clips
 from admemo.training.rl.core import BLOCK_MEM, BLOCK_TRAJ, BLOCK_VQA
 from admemo.training.sft import spec_for
+
+
+class ScriptedPolicy:
+    """Writes a random memory id per call, so rollouts' memories differ; answers 'A'."""
+
+    def __init__(self, n_tokens, seed=0):
+        self.n_tokens, self.rng, self.config = n_tokens, np.random.default_rng(seed), None
+        self.vocab = {t: i for i, t in enumerate(SPECIAL_TOKENS)}
+
+    def encode_response(self, text):
+        return [self.vocab[text]] if text in self.vocab else [99]
+
+    def generate(self, prompts, temperature, top_p, max_new_tokens, stop_text, generator):
+        out = []
+        for p in prompts:
+            if "Question:" in p.text:
+                text = render_answer("r", "A")
+            else:
+                text = render_driving("c", f"note {self.rng.integers(1000)}", [64] * self.n_tokens)
+            out.append(Sample([self.vocab["<|traj_future_start|>"], 1, self.vocab["<|traj_future_end|>"]], [-1.0] * 3, text))
+        return out
+
+
+def test_memories_are_per_rollout(tiny_data):
+    from admemo.agent.prompts import AgentSpec
+    clip = next(read_clips(tiny_data / "test.parquet"))
+    spec = AgentSpec.for_bins(128, 8, 5, "ours", 30)
+    res = run_rollouts(ScriptedPolicy(spec.action_space.n_tokens), spec, [clip], 3)
+    own = {}
+    for r in res.records:
+        if r.step == 3:
+            own[r.rollout] = r.prompt.text
+    assert len(set(own.values())) == 3  # each rollout is conditioned on its own memory history
+    for i, text in own.items():
+        mine = [m for m in (x for x in res.records if x.rollout == i and 0 <= x.step < 3)]
+        assert all(("note" in text) for _ in mine)
+    assert all(r.traj_xy is not None and r.traj_xy.shape == (64, 2) for r in res.records if r.step >= 0)
+    assert [r.answer for r in res.records if r.step < 0] == [0, 0, 0]
 
 
 def test_k_rollouts_with_their_own_memories(tiny_model_factory, tiny_data):
@@ -14,8 +55,7 @@ def test_k_rollouts_with_their_own_memories(tiny_model_factory, tiny_data):
     n = sum(len(c.keyframes) for c in clips)
     assert len(res.records) == 3 * n + 3 * len(clips)
     step1 = [r for r in res.records if r.clip == 0 and r.step == 2]
-    assert len({r.prompt.text for r in step1}) > 1  # each rollout sees the memory it wrote
-    assert len({r.prompt.image_key for r in step1}) == 1  # ... over the same replayed frames
+    assert len({r.prompt.image_key for r in step1}) == 1  # the K rollouts share the replayed frames
     vqa = [r for r in res.records if r.step < 0]
     assert all(set(r.blocks) == {BLOCK_VQA} for r in vqa)
     assert all(set(r.blocks) <= {BLOCK_MEM, BLOCK_TRAJ} for r in res.records if r.step >= 0)

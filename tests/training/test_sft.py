@@ -52,4 +52,4 @@ def test_two_gloo_processes_equal_one(tiny_data, tmp_path):
     a, b = load_file(str(one / "model" / "model.safetensors")), load_file(str(two / "model" / "model.safetensors"))
     for k in a:
         torch.testing.assert_close(a[k], b[k], atol=2e-6, rtol=1e-4)
-    assert _losses(one)[0][1] == pytest.approx(_losses(two)[0][1], rel=1e-4)
+    assert _losses(one)[0][1] == pytest.approx(_losses(two)[0][1], rel=1e-4)  # the global-batch loss is logged

@@ -74,6 +74,11 @@ class Parsed:
         return self.status.get(part) == "ok"
 
 
+def _clean_line(text: str) -> bool:
+    """Text that may be fed back into a prompt as a memory entry: one line, no special tokens."""
+    return "\n" not in text and not any(t in text for t in SPECIAL_TOKENS)
+
+
 def _span(text: str, start: str, end: str) -> tuple[str | None, str]:
     i = text.find(start)
     if i < 0:
@@ -91,9 +96,11 @@ def parse_driving(text: str, n_traj_tokens: int, n_bins: int) -> Parsed:
     try:
         text = text if isinstance(text, str) else str(text)
         cot, st = _span(text, COT_START, COT_END)
+        if st == "ok" and not _clean_line(cot):
+            st = "bad"
         p.cot, p.status["cot"] = (cot if st == "ok" else None), st
         mem, st = _span(text, MEM_START, MEM_END)
-        if st == "ok" and ("\n" in mem or any(t in mem for t in SPECIAL_TOKENS)):
+        if st == "ok" and not _clean_line(mem):
             st = "bad"
         p.memory, p.status["memory"] = (mem if st == "ok" else None), st
         tr, st = _span(text, TRAJ_START, TRAJ_END)

@@ -77,25 +77,38 @@ def _memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
     return "Memory:\n" + render_memory_block(entries, window=spec.window) + "\n"
 
 
+def build_driving(spec: AgentSpec, frames: np.ndarray, hist_xy: np.ndarray, entries: list[str | None],
+                  key=None) -> PromptInput:
+    """Driving prompt from raw inputs: frames (4, H, W, 3) uint8, past poses (16, 2) in the ego frame."""
+    hist = spec.history.encode(hist_xy)
+    text = IMAGE * len(frames) + f"{HIST_START}{render_tokens(hist)}{HIST_END}\n" + _memory_section(spec, entries) + "Drive.\n"
+    return PromptInput(text, frames, key)
+
+
+def build_vqa(spec: AgentSpec, frames: np.ndarray, entries: list[str | None], question: str, options, key=None) -> PromptInput:
+    opts = " ".join(f"{MCQ.letter(i)}. {o}" for i, o in enumerate(options))
+    text = IMAGE * len(frames) + "\n" + _memory_section(spec, entries) + f"Question: {question}\nOptions: {opts}\n"
+    return PromptInput(text, frames, key)
+
+
+def build_memwrite(spec: AgentSpec, frame: np.ndarray, entries: list[str | None], key=None) -> PromptInput:
+    return PromptInput(IMAGE + "\n" + _memory_section(spec, entries) + "Write memory.\n", frame[None], key)
+
+
 def driving_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, entries: list[str | None]) -> PromptInput:
     """Prompt at keyframe ``k`` (index into clip.keyframes) given the memory entries written so far."""
     kf = clip.keyframes[k]
-    hist = spec.history.encode(history_xy(clip, kf.index))
-    text = IMAGE * FRAMES_PER_KEYFRAME + f"{HIST_START}{render_tokens(hist)}{HIST_END}\n" + _memory_section(spec, entries) + "Drive.\n"
-    return PromptInput(text, frames.at(kf.index), (clip.clip_id, kf.index))
+    return build_driving(spec, frames.at(kf.index), history_xy(clip, kf.index), entries, (clip.clip_id, kf.index))
 
 
 def vqa_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, entries: list[str | None]) -> PromptInput:
     q = clip.mcq
-    opts = " ".join(f"{MCQ.letter(i)}. {o}" for i, o in enumerate(q.options))
-    text = IMAGE * FRAMES_PER_KEYFRAME + "\n" + _memory_section(spec, entries) + f"Question: {q.question}\nOptions: {opts}\n"
-    return PromptInput(text, frames.at(clip.vqa_index), (clip.clip_id, clip.vqa_index))
+    return build_vqa(spec, frames.at(clip.vqa_index), entries, q.question, q.options, (clip.clip_id, clip.vqa_index))
 
 
 def memwrite_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, entries: list[str | None]) -> PromptInput:
     kf = clip.keyframes[k]
-    text = IMAGE + "\n" + _memory_section(spec, entries) + "Write memory.\n"
-    return PromptInput(text, frames.at(kf.index, 1), (clip.clip_id, kf.index, "single"))
+    return build_memwrite(spec, frames.at(kf.index, 1)[0], entries, (clip.clip_id, kf.index, "single"))
 
 
 def current_speed(spec: AgentSpec, clip: Clip, k: int) -> float:

@@ -41,9 +41,9 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset(clips=100, sft=dict(epochs=2.0, tiny=TINY_MODEL), rl=dict(steps=3, clips_per_step=4, k=6),
+    "quick": Preset(clips=100, sft=dict(epochs=2.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
-                    horizons=(2, 8, 30), horizon_clips=8, window=30),
+                    horizons=(2, 8, 30), horizon_clips=6, window=30),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
                    horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=50),

@@ -179,15 +179,18 @@ def train_sft(cfg: SFTConfig) -> Path:
         opt.step()
         sched.step()
         step += 1
+        loss_all = loss.detach() / world  # this rank's share of the global-batch loss
+        if world > 1:
+            torch.distributed.all_reduce(loss_all)
         if logger:
             with torch.no_grad():
                 kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa")}
                 per_tok = (nll / mask.sum(1).clamp(min=1)).detach()
-                logger.log(step, {"loss": float(loss.detach()) / world, "grad_norm": float(gn),
+                logger.log(step, {"loss": float(loss_all), "grad_norm": float(gn),
                                   "lr": sched.get_last_lr()[-1], "tokens_per_s": float(ntok) * step / (time.perf_counter() - t0),
                                   **{f"nll_{k}": float(per_tok[v].mean()) if v else float("nan") for k, v in kinds.items()}})
             bar.update(1)
-            bar.set_postfix(loss=f"{float(loss.detach()) / world:.3f}")
+            bar.set_postfix(loss=f"{float(loss_all):.3f}")
         stop = cfg.stop_after is not None and step >= cfg.stop_after
         if rank == 0 and (step % cfg.save_every == 0 or step == total or stop):
             save_checkpoint(cfg.out, model, opt, sched, step, {"memory_mode": cfg.memory_mode, "window": cfg.window})

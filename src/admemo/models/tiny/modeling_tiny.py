@@ -90,9 +90,16 @@ class TinyVLA(Policy):
             out.append(cache[key])
         return out
 
-    def _embed(self, ids: torch.Tensor, visual: list[torch.Tensor | None]) -> torch.Tensor:
+    def _embed(self, ids: torch.Tensor, visual: list[torch.Tensor | None], resp_lens: list[int] | None = None) -> torch.Tensor:
+        """Token embeddings with the prompt's image positions replaced by visual tokens.
+
+        ``resp_lens``: the last resp_lens[b] positions of row b are a response (an image token a model
+        generated there is an ordinary token)."""
         emb = self.lm.get_input_embeddings()(ids)
         is_img = ids == self.image_id
+        if resp_lens is not None:
+            L = ids.shape[1]
+            is_img &= torch.arange(L, device=ids.device)[None] < (L - torch.tensor(resp_lens, device=ids.device))[:, None]
         if is_img.any():
             rows = []
             for b, v in enumerate(visual):
@@ -146,7 +153,7 @@ class TinyVLA(Policy):
     def score(self, prompts, responses, temperature=1.0):
         seqs = [self._prompt_ids(p.text) + list(r) for p, r in zip(prompts, responses)]
         ids, mask = self._left_pad(seqs)
-        emb = self._embed(ids, self._images(prompts))
+        emb = self._embed(ids, self._images(prompts), [len(r) for r in responses])
         pos = (mask.cumsum(1) - 1).clamp(min=0)
         Lr = max(len(r) for r in responses)
         # responses are right-aligned (left padding): only the last Lr + 1 positions need logits
