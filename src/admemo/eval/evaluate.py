@@ -110,6 +110,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     arrays.update(mcq_chosen=np.array(chosen).reshape(-1, K), mcq_correct=np.array(correct).reshape(-1, 6),
                   decode_ok=np.array(ok, bool))
     save_predictions(out / "predictions.npz", **arrays)
+    save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures
     res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.seed)
     all_m, _ = metrics_from_predictions({**allkf, "decode_ok": arrays["decode_ok"]})
     table = markdown_table({cfg.name: res_m}, cis={cfg.name: cis} if cis else None)

@@ -180,19 +180,23 @@ def _qualitative(out: Path, data: Path) -> None:
     from admemo.viz.clip_figure import clip_figure
 
     clips = list(read_clips(data / "test.parquet"))
-    preds = {name: load_predictions(out / "eval" / tag / "predictions.npz")
+    preds = {name: load_predictions(out / "eval" / tag / "predictions_all_keyframes.npz")
              for name, tag in (("no memory", "rl_none_dacapo"), ("CoT as memory", "rl_cot_dacapo"), ("AD-Memo", "rl_ours_dacapo"))}
-    # the clip with the longest co-wait; its last keyframe before the stop ends
+    # the clip with the longest co-wait, at the keyframe in the middle of the ego's wait
     ci = int(np.argmax([c.meta.get("cowait_s", 0) for c in clips]))
+    clip = clips[ci]
+    arr, go = clip.meta.get("arrivals", {}).get("ego"), clip.meta.get("goes", {}).get("ego")
+    t_kf = np.array([clip.ego.t_s[k.index] for k in clip.keyframes])
+    mid = 0.5 * (arr + go) if arr is not None and go is not None else t_kf[len(t_kf) // 2]
+    k_local = int(np.argmin(np.abs(t_kf - mid)))
     first = next(iter(preds.values()))
     rows = np.flatnonzero(first["clip_index"] == ci)
-    if not len(rows):
+    if len(rows) <= k_local:
         return
-    row = rows[-1]
-    k_local = len(rows) - 1
+    row = rows[k_local]
     trajs = {}
     for name, d in preds.items():
         lp = np.where(d["pred_valid"][row], d["logp"][row], -np.inf)
         if np.isfinite(lp).any():
-            trajs[name] = d["pred_xy"][row, int(np.argmax(lp))]
-    clip_figure(clips[ci], out / "qualitative.png", trajectories_at=trajs, at_keyframe=k_local)
+            trajs[name] = d["pred_xy"][row, int(np.argmax(lp))]  # the most likely rollout
+    clip_figure(clip, out / "qualitative.png", trajectories_at=trajs, at_keyframe=k_local)

@@ -38,13 +38,61 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def _split_tensors(obj, prefix: str, tensors: dict):
+    """Replace tensors in a nested structure by {"__tensor__": key}, collecting them in ``tensors``."""
+    if torch.is_tensor(obj):
+        tensors[prefix] = obj.detach().cpu().contiguous()
+        return {"__tensor__": prefix}
+    if isinstance(obj, np.ndarray):
+        tensors[prefix] = torch.from_numpy(obj.copy())
+        return {"__ndarray__": prefix}
+    if isinstance(obj, dict):
+        return {"__dict__": [[_split_tensors(k, f"{prefix}.k{i}", tensors), _split_tensors(v, f"{prefix}.{i}", tensors)]
+                             for i, (k, v) in enumerate(obj.items())]}
+    if isinstance(obj, (list, tuple)):
+        return {"__list__" if isinstance(obj, list) else "__tuple__":
+                [_split_tensors(v, f"{prefix}.{i}", tensors) for i, v in enumerate(obj)]}
+    return obj
+
+
+def _join_tensors(obj, tensors: dict):
+    if isinstance(obj, dict):
+        if "__tensor__" in obj:
+            return tensors[obj["__tensor__"]]
+        if "__ndarray__" in obj:
+            return tensors[obj["__ndarray__"]].numpy()
+        if "__dict__" in obj:
+            return {_join_tensors(k, tensors): _join_tensors(v, tensors) for k, v in obj["__dict__"]}
+        if "__list__" in obj:
+            return [_join_tensors(v, tensors) for v in obj["__list__"]]
+        if "__tuple__" in obj:
+            return tuple(_join_tensors(v, tensors) for v in obj["__tuple__"])
+    return obj
+
+
+def save_trainer_state(path: Path, state: dict) -> None:
+    """Optimizer / scheduler / RNG / step as ``trainer_state.safetensors`` (tensors) + ``trainer_state.json``."""
+    from safetensors.torch import save_file
+    tensors: dict = {}
+    skeleton = _split_tensors(state, "s", tensors)
+    save_file(tensors, str(path / "trainer_state.safetensors"))
+    (path / "trainer_state.json").write_text(json.dumps(skeleton))
+
+
+def load_trainer_state(ckpt: Path) -> dict:
+    from safetensors.torch import load_file
+    tensors = load_file(str(ckpt / "trainer_state.safetensors"))
+    return _join_tensors(json.loads((ckpt / "trainer_state.json").read_text()), tensors)
+
+
 def save_checkpoint(run_dir: Path, model, optimizer, scheduler, step: int, extra: dict) -> Path:
-    """``run_dir/checkpoint``: model (safetensors via save_pretrained) + trainer state, replaced atomically."""
+    """``run_dir/checkpoint``: model (save_pretrained, safetensors) + trainer state, replaced atomically."""
     tmp = run_dir / "checkpoint.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     model.save_pretrained(tmp)
-    torch.save({"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict() if scheduler else None,
-                "step": step, "rng": rng_state(), "extra": extra}, tmp / "trainer_state.pt")
+    save_trainer_state(tmp, {"optimizer": optimizer.state_dict(),
+                             "scheduler": scheduler.state_dict() if scheduler else None,
+                             "step": step, "rng": rng_state(), "extra": extra})
     final = run_dir / "checkpoint"
     old = run_dir / "checkpoint.old"
     shutil.rmtree(old, ignore_errors=True)
@@ -53,10 +101,6 @@ def save_checkpoint(run_dir: Path, model, optimizer, scheduler, step: int, extra
     os.replace(tmp, final)
     shutil.rmtree(old, ignore_errors=True)
     return final
-
-
-def load_trainer_state(ckpt: Path) -> dict:
-    return torch.load(ckpt / "trainer_state.pt", weights_only=False)
 
 
 class MetricLogger:

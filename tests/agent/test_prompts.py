@@ -1,0 +1,32 @@
+from admemo.agent.grammar import IMAGE
+from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, driving_prompt, driving_target, memwrite_prompt,
+                                  reference_entries, vqa_prompt)
+from admemo.schema import read_clips
+
+
+def test_prompts_for_every_mode_and_memory_mode(tiny_data):
+    clip = next(read_clips(tiny_data / "test.parquet"))
+    fr = ClipFrames(clip)
+    k = 5
+    for mode in ("none", "cot", "ours", "reference"):
+        spec = AgentSpec.for_bins(128, 8, 5, mode, window=3)
+        entries = reference_entries(spec, clip, k)
+        p = driving_prompt(spec, clip, fr, k, entries)
+        assert p.text.startswith(IMAGE * 4 + "<|traj_history_start|>") and p.text.endswith("Drive.\n")
+        assert p.images.shape[0] == 4
+        if mode == "none":
+            assert "Memory:" not in p.text and entries == []
+        else:
+            lines = [ln for ln in p.text.split("\n") if ln.startswith("[-")]
+            assert [ln.split("]")[0] for ln in lines] == ["[-0.4s", "[-0.8s", "[-1.2s"]  # newest first, window 3
+            src = clip.keyframes[k - 1].cot if mode == "cot" else clip.keyframes[k - 1].memory
+            assert lines[0] == f"[-0.4s] {src}"
+        q = vqa_prompt(spec, clip, fr, entries)
+        assert "Question:" in q.text and "Options: A." in q.text
+        m = memwrite_prompt(spec, clip, fr, k, entries)
+        assert m.text.startswith(IMAGE + "\n") and m.images.shape[0] == 1
+    spec = AgentSpec.for_bins(128, 8, 5, "ours")
+    t = driving_target(spec, clip, k)
+    assert t.count("<i") == spec.action_space.n_tokens and clip.keyframes[k].memory in t
+    assert driving_target(spec, clip, k, "").count("<|mem_start|>  <|mem_end|>") == 1  # baselines: empty memory
+    assert answer_target(clip).endswith("<|answer_end|>")
