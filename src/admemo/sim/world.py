@@ -66,7 +66,7 @@ class Vehicle:
     granted_t: float | None = None
     cleared: bool = False  # left the box
     active: bool = False
-    rows: list = field(default_factory=list)  # (t_index, x, y, yaw, v)
+    rows: list = field(default_factory=list)  # (t_index, arc length s m, speed m/s)
 
 
 @dataclass(frozen=True)
@@ -211,8 +211,7 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
             end_index = k
         for v in vehicles:
             if v.active:
-                p, h = v.path.pose(np.array(v.s))
-                v.rows.append((k, p[0], p[1], float(h), v.v))
+                v.rows.append((k, v.s, v.v))  # poses are looked up once per vehicle after the run
         if end_index is not None and k >= end_index + FUTURE_STEPS + 1:
             break
         _step(vehicles, t, cfg, DT_S)
@@ -224,9 +223,13 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
     V = len(vehicles)
     xy, yaw, spd, valid = np.zeros((V, n_t, 2)), np.zeros((V, n_t)), np.zeros((V, n_t)), np.zeros((V, n_t), bool)
     for i, v in enumerate(vehicles):
-        for (kk, x, y, h, sp) in v.rows:
-            if kk < n_t:
-                xy[i, kk], yaw[i, kk], spd[i, kk], valid[i, kk] = (x, y), h, sp, True
+        if not v.rows:
+            continue
+        rows = np.array(v.rows)
+        kk = rows[:, 0].astype(int)
+        keep = kk < n_t
+        p, h = v.path.pose(rows[keep, 1])
+        xy[i, kk[keep]], yaw[i, kk[keep]], spd[i, kk[keep]], valid[i, kk[keep]] = p, h, rows[keep, 2], True
     keep = [i for i in range(V) if valid[i, k0:].any()]
     sl = (keep, slice(k0, None))
     shift = lambda t: None if t is None else t - k0 * DT_S  # noqa: E731
