@@ -86,6 +86,12 @@ def test_three_car_tie_has_several_correct_options():
         assert q.options[i].endswith(right)  # the right car came last in every correct order
 
 
+def test_question_where_every_order_holds_is_skipped():
+    with pytest.raises(CurationSkip) as e:  # three arrivals within 0.4 s: all six orders are right
+        curate_allway(make({"a": (3.2, 5.0, *LEFT), "b": (3.4, 6.5, *RIGHT)}))
+    assert e.value.reason == "trivial_mcq"
+
+
 def test_filter_reasons():
     with pytest.raises(CurationSkip) as e:
         curate_allway(make({"a": (9.0, 11.0, *LEFT)}))  # stops long after the ego left

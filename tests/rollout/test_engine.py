@@ -40,9 +40,7 @@ def test_memories_are_per_rollout(tiny_data):
         if r.step == 3:
             own[r.rollout] = r.prompt.text
     assert len(set(own.values())) == 3  # each rollout is conditioned on its own memory history
-    for i, text in own.items():
-        mine = [m for m in (x for x in res.records if x.rollout == i and 0 <= x.step < 3)]
-        assert all(("note" in text) for _ in mine)
+    assert all(text.count("] note ") == 3 for text in own.values())  # the three notes it wrote, newest first
     assert all(r.traj_xy is not None and r.traj_xy.shape == (64, 2) for r in res.records if r.step >= 0)
     assert [r.answer for r in res.records if r.step < 0] == [0, 0, 0]
 

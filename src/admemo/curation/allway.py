@@ -308,6 +308,8 @@ def curate_allway(clip: Clip, seed: int = 0) -> Clip:
                             future_xy(clip, k)))
     rng = np.random.default_rng([seed, zlib.crc32(clip.clip_id.encode())])
     mcq = arrival_mcq(paired, ev[0], float(t[vqa]), rng)
+    if len(mcq.correct) == len(mcq.options):
+        raise CurationSkip(clip.clip_id, "trivial_mcq", "every option is correct (all arrivals tie)")
     meta = dict(clip.meta, n_paired=len(paired), cowait_s=_cowait(ev[0], paired),
                 arrivals={v.short: v.arrive_s for v in ev}, goes={v.short: v.go_s for v in ev})
     return dataclasses.replace(clip, keyframes=tuple(kfs), mcq=mcq, vqa_index=vqa, meta=meta).validate()

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing as mp
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,9 +43,9 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset(clips=100, sft=dict(epochs=2.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
+    "quick": Preset(clips=100, sft=dict(epochs=4.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
-                    horizons=(2, 8, 30), horizon_clips=6, window=30),
+                    horizons=(2, 8, 30), horizon_clips=4, window=30),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
                    horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=50),
@@ -68,6 +70,8 @@ class ReproduceConfig:
     seed: int = 0
     workers: int = 2
     """Processes for the data build."""
+    lanes: int = 2
+    """Stages run in this many processes (1 thread each) in parallel; 1 = sequential."""
     overrides: dict = field(default_factory=dict)
     """Preset field overrides (for the reduced CI test)."""
 
@@ -83,71 +87,111 @@ def _stage(out: Path, name: str, fn, times: dict):
     t = time.perf_counter()
     fn()
     marker.parent.mkdir(parents=True, exist_ok=True)
-    marker.write_text(json.dumps({"seconds": time.perf_counter() - t}))
+    tmp = marker.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"seconds": time.perf_counter() - t}))
+    os.replace(tmp, marker)
     times[name] = time.perf_counter() - t
     print(f"[reproduce] {name}: {times[name]:.1f} s", flush=True)
+
+
+def _run_lane(out: Path, names: list[str], stages: dict, threads: int) -> None:
+    """Run stages in order, waiting for dependencies finished by the other lane (their markers)."""
+    torch.set_num_threads(threads)
+    for name in names:
+        deps, fn = stages[name]
+        while not all((out / "stages" / f"{d}.done").exists() for d in deps):
+            if (out / "stages" / "FAILED").exists():
+                raise RuntimeError("the other lane failed")
+            time.sleep(0.5)
+        try:
+            _stage(out, name, fn, {})
+        except BaseException:
+            (out / "stages" / "FAILED").write_text(name)
+            raise
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:
     p = dataclasses.replace(PRESETS[cfg.preset], **cfg.overrides)
     out, data = cfg.out, cfg.out / "data"
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
+    (out / "stages").mkdir(parents=True, exist_ok=True)
+    (out / "stages" / "FAILED").unlink(missing_ok=True)
+    t_start = time.perf_counter()
     times: dict[str, float] = {}
     tiny = cfg.preset == "quick" or "tiny" in p.sft
     _stage(out, "data", lambda: build(BuildConfig(out=data, clips=p.clips, seed=cfg.seed, workers=cfg.workers)), times)
-    for mode in ("none", "cot", "ours"):
-        mk = SFTConfig.tiny_preset if tiny else SFTConfig
-        _stage(out, f"sft_{mode}", lambda mode=mode: train_sft(mk(data=data, out=out / f"sft_{mode}", memory_mode=mode,
-                                                                     seed=cfg.seed, window=p.window, **p.sft)), times)
-
-    def ev(model_dir: Path, mode: str, ref_kind: str, tag: str, **kw):
-        o = out / "eval" / tag
-        _stage(out, f"eval_{tag}", lambda: evaluate(EvalConfig(model=model_dir, data=data, out=o, memory_mode=mode,
-                                                                 reference_kind=ref_kind, horizon=kw.pop("horizon", p.window),
-                                                                 seed=cfg.seed, name=tag, **{**p.eval, **kw})), times)
-        return json.loads((o / "metrics.json").read_text())
-
-    results, cis = {}, {}
-    for name, trained, mode, ref_kind in SFT_ROWS:
-        r = ev(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}")
-        results[name], cis[name] = r["metrics"], r["ci95"]
+    mk_sft = SFTConfig.tiny_preset if tiny else SFTConfig
     mk_rl = RLConfig.tiny_preset if tiny else RLConfig
+    stages: dict[str, tuple[list[str], object]] = {}
+
+    def ev_stage(model_dir: Path, mode: str, ref_kind: str, tag: str, deps: list[str], **kw):
+        o = out / "eval" / tag
+        horizon = kw.pop("horizon", p.window)
+        stages[f"eval_{tag}"] = (deps, lambda: evaluate(EvalConfig(
+            model=model_dir, data=data, out=o, memory_mode=mode, reference_kind=ref_kind, horizon=horizon, seed=cfg.seed,
+            name=tag, **{**p.eval, **kw})))
+
+    for mode in ("none", "cot", "ours"):
+        stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(data=data, out=out / f"sft_{mode}", memory_mode=mode,
+                                                                       seed=cfg.seed, window=p.window, **p.sft)))
+    for name, trained, mode, ref_kind in SFT_ROWS:
+        ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     rl_runs = {}
     for name, mode, variant in RL_ROWS + tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]):
         tag = f"rl_{mode}_{variant}"
         rl_runs[tag] = out / tag
-        _stage(out, tag, lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
+        stages[tag] = ([f"sft_{mode}"], lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
             init=out / f"sft_{mode}" / "model", data=data, out=out / tag, memory_mode=mode, variant=variant,
-            seed=cfg.seed, window=p.window, **p.rl)), times)
-        r = ev(out / tag / "model", mode, "memory", tag)
-        results[name] = r["metrics"]
-        cis[name] = r["ci95"]
+            seed=cfg.seed, window=p.window, **p.rl)))
+        ev_stage(out / tag / "model", mode, "memory", tag, [tag])
+    for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
+        for T in p.horizons:
+            ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
+                     max_clips=p.horizon_clips, bootstrap=0)
+    lane_a = ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
+              "rl_ours_capo", "eval_rl_ours_capo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + \
+             [f"eval_horizon_ours_T{T}" for T in p.horizons]
+    lane_b = [n for n in stages if n not in lane_a]
+    order = lane_a + lane_b
+    if cfg.lanes > 1:  # two processes, one thread each: small models use 2 cores better this way
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=_run_lane, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
+        for pr in procs:
+            pr.start()
+        for pr in procs:
+            pr.join()
+        if any(pr.exitcode != 0 for pr in procs):
+            failed = (out / "stages" / "FAILED").read_text() if (out / "stages" / "FAILED").exists() else "?"
+            raise RuntimeError(f"reproduce: stage {failed!r} failed (see its traceback above); rerun to resume")
+    else:
+        _run_lane(out, order, stages, torch.get_num_threads())
+    for n in ["data"] + order:
+        times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
+
+    def metrics_of(tag):
+        r = json.loads((out / "eval" / tag / "metrics.json").read_text())
+        return r["metrics"], r["ci95"]
+
+    results, cis = {}, {}
+    for name, trained, mode, _ in SFT_ROWS:
+        results[name], cis[name] = metrics_of(f"sft_{trained}_{mode}")
+    for name, mode, variant in RL_ROWS + tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]):
+        results[name], cis[name] = metrics_of(f"rl_{mode}_{variant}")
+    hz = {mode: [metrics_of(f"horizon_{mode}_T{T}")[0] for T in p.horizons] for mode in ("ours", "cot")}
     t1_rows = [n for n, *_ in SFT_ROWS] + [n for n, *_ in RL_ROWS]
     table1 = markdown_table({n: results[n] for n in t1_rows}, TABLE1_KEYS, {n: cis[n] for n in t1_rows})
-    abl = {"Da Capo (Ours)": results["AD-Memo (Ours)"], **{n: results[n] for n, _ in ABLATION_ROWS[1:]},
-           "AD-Memo (SFT only)": results["AD-Memo (SFT only)"]}
-    abl_ci = {"Da Capo (Ours)": cis["AD-Memo (Ours)"], **{n: cis[n] for n, _ in ABLATION_ROWS[1:]},
-              "AD-Memo (SFT only)": cis["AD-Memo (SFT only)"]}
-    table2 = markdown_table(abl, TABLE1_KEYS, abl_ci)
+    abl_names = {"Da Capo (Ours)": "AD-Memo (Ours)", **{n: n for n, _ in ABLATION_ROWS[1:]}, "AD-Memo (SFT only)": "AD-Memo (SFT only)"}
+    table2 = markdown_table({k: results[v] for k, v in abl_names.items()}, TABLE1_KEYS, {k: cis[v] for k, v in abl_names.items()})
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
-    # memory horizon ablation (App. E) on the RL models with memory
-    hz = {}
-    for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
-        hz[mode] = []
-        for T in p.horizons:
-            r = ev(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", horizon=T, max_clips=p.horizon_clips,
-                   bootstrap=0)
-            hz[mode].append(r["metrics"])
     _figures(out, rl_runs, hz, p.horizons, data)
+    wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
           f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n"
-          f"## Decode success rate\n\n{decode}\n\n## Wall time per stage (s)\n\n" +
-          "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- total: {sum(times.values()):.1f}\n")
+          f"## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
+          "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
     (out / "tables.md").write_text(md)
     write_json(out / "results.json", {"results": results, "ci95": cis, "stage_seconds": times, "horizon": hz,
-                                      "horizons": list(p.horizons)})
+                                      "horizons": list(p.horizons), "wall_seconds": wall})
     print(md)
     return results
 
