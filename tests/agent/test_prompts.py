@@ -30,3 +30,12 @@ def test_prompts_for_every_mode_and_memory_mode(tiny_data):
     assert t.count("<i") == spec.action_space.n_tokens and clip.keyframes[k].memory in t
     assert driving_target(spec, clip, k, "").count("<|mem_start|>  <|mem_end|>") == 1  # baselines: empty memory
     assert answer_target(clip).endswith("<|answer_end|>")
+
+
+def test_sample_count_matches_built_samples(tiny_data):
+    from admemo.training.samples import clip_samples, count_samples
+    clip = next(read_clips(tiny_data / "sft.parquet"))
+    for mode in ("none", "cot", "ours"):
+        spec = AgentSpec.for_bins(128, 8, 5, mode, window=3)
+        for c1 in (0.0, 1.0):
+            assert count_samples(spec, clip, c1) == len(clip_samples(spec, clip, c1))

@@ -68,11 +68,17 @@ def driving_reward(traj: np.ndarray | None, gt: np.ndarray) -> float:
     return float(max(-0.2 * ade_per_rollout(traj[None], gt)[0], -1.0))
 
 
-def block_labels(policy: Policy, ids: list[int], mode: str) -> list[int]:
-    """Per-token blocks: VQA answers -> answer block; in driving, <|traj_future_start|>..end -> trajectory."""
+def traj_marker_ids(policy: Policy) -> tuple[int, int]:
+    return policy.encode_response(TRAJ_START)[0], policy.encode_response(TRAJ_END)[0]
+
+
+def block_labels(markers: tuple[int, int], ids: list[int], mode: str) -> list[int]:
+    """Per-token blocks: VQA answers -> answer block; in driving, <|traj_future_start|>..end -> trajectory.
+
+    markers: the ids of the two trajectory markers (:func:`traj_marker_ids`)."""
     if mode == "vqa":
         return [BLOCK_VQA] * len(ids)
-    t_start, t_end = policy.encode_response(TRAJ_START)[0], policy.encode_response(TRAJ_END)[0]
+    t_start, t_end = markers
     out, in_traj = [], False
     for i in ids:
         if i == t_start:
@@ -91,6 +97,7 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
     memory = [[[] for _ in range(k)] for _ in clips]  # memory[c][i] entries, oldest first
     n_max = max(len(c.keyframes) for c in clips)
     A = spec.action_space
+    markers = traj_marker_ids(policy)
     for j in range(n_max):
         jobs = [(c, i) for c, clip in enumerate(clips) if j < len(clip.keyframes) for i in range(k)]
         prompts = [driving_prompt(spec, clips[c], frames[c], j, _entries(spec, clips[c], memory[c][i], j))
@@ -100,7 +107,7 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
             clip = clips[c]
             parsed = parse_driving(o.text, A.n_tokens, A.n_bins)
             traj = A.decode(np.array(parsed.traj_ids), current_speed(spec, clip, j)) if parsed.traj_ids else None
-            rec = StepRecord(c, i, j, p, o.ids, o.logps, block_labels(policy, o.ids, "driving"), parsed.status, traj)
+            rec = StepRecord(c, i, j, p, o.ids, o.logps, block_labels(markers, o.ids, "driving"), parsed.status, traj)
             rec.reward = driving_reward(traj, clip.keyframes[j].future_xy_m)
             res.records.append(rec)
             memory[c][i].append(parsed.cot if spec.memory_mode == "cot" else parsed.memory)
@@ -113,7 +120,7 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
             q = clips[c].mcq
             parsed = parse_answer(o.text, len(q.options))
             ans = ord(parsed.answer) - ord("A") if parsed.answer else -1
-            rec = StepRecord(c, i, -1, p, o.ids, o.logps, block_labels(policy, o.ids, "vqa"), parsed.status, answer=ans)
+            rec = StepRecord(c, i, -1, p, o.ids, o.logps, block_labels(markers, o.ids, "vqa"), parsed.status, answer=ans)
             rec.reward = float(ans in q.correct)
             res.records.append(rec)
     return res

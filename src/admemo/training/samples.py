@@ -43,6 +43,13 @@ def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
     return out
 
 
+def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0) -> int:
+    """len(clip_samples(...)) without building prompts or decoding frames."""
+    n = len(clip.keyframes)
+    n += n if (c1 > 0 and spec.memory_mode in ("ours", "reference")) else 0
+    return n + int(clip.mcq is not None and c2 > 0)
+
+
 def corpus(spec_modes: list[AgentSpec], clips: list[Clip]) -> Iterator[str]:
     """Every prompt and target text the agent will see (images excluded), for training a tokenizer."""
     for clip in clips:

@@ -30,7 +30,7 @@ from admemo.agent.prompts import AgentSpec, ClipFrames
 from admemo.schema.io import read_clips
 from admemo.training.common import (MetricLogger, cosine_with_warmup, load_trainer_state, save_checkpoint,
                                     seed_everything, set_rng_state, write_json)
-from admemo.training.samples import clip_samples, corpus
+from admemo.training.samples import clip_samples, corpus, count_samples
 
 
 @dataclass
@@ -130,7 +130,7 @@ def train_sft(cfg: SFTConfig) -> Path:
     dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
     model.to(dev)
     frames = [ClipFrames(c) for c in clips]
-    index = [(ci, si) for ci, c in enumerate(clips) for si in range(len(clip_samples(spec, c, cfg.c1, cfg.c2, frames[ci])))]
+    index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, cfg.c1, cfg.c2))]
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
     total = int(np.ceil(cfg.epochs * steps_per_epoch)) if cfg.max_steps is None else min(cfg.max_steps, int(np.ceil(cfg.epochs * steps_per_epoch)))
     opt = torch.optim.AdamW([{"params": model.vision_parameters(), "lr": cfg.lr_vision},
