@@ -7,6 +7,7 @@ decoder's KV cache. The image encoding of prompts that share an ``image_key`` is
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,15 @@ from admemo.agent.grammar import IMAGE
 from admemo.models.base import Policy, PromptInput, Sample, sample_top_p
 from admemo.models.tiny.configuration_tiny import TinyVLAConfig
 from admemo.models.tiny.tokenizer import TextCodec
+
+
+# transformers >= 5.x names the KV cache ``cache`` (``past_key_values`` is deprecated); older ones do not
+_CACHE_KW = "cache" if "cache" in inspect.signature(LlamaForCausalLM.forward).parameters else "past_key_values"
+
+
+def _cache_of(out):
+    c = getattr(out, "cache", None)
+    return c if c is not None else out.past_key_values
 
 
 class ImageEncoder(nn.Module):
@@ -128,7 +138,7 @@ class TinyVLA(Policy):
         emb = self._embed(ids, self._images(prompts))
         pos = (mask.cumsum(1) - 1).clamp(min=0)
         out = self.lm(inputs_embeds=emb, attention_mask=mask, position_ids=pos, use_cache=True)
-        past, logits = out.past_key_values, out.logits[:, -1]
+        past, logits = _cache_of(out), out.logits[:, -1]
         B = len(prompts)
         done = torch.zeros(B, dtype=torch.bool, device=ids.device)
         toks, lps = [[] for _ in range(B)], [[] for _ in range(B)]
@@ -144,8 +154,8 @@ class TinyVLA(Policy):
                 break
             mask = torch.cat([mask, torch.ones((B, 1), dtype=mask.dtype, device=mask.device)], 1)
             out = self.lm(inputs_embeds=self.lm.get_input_embeddings()(tok[:, None]), attention_mask=mask,
-                          position_ids=nxt_pos, past_key_values=past, use_cache=True)
-            past, logits = out.past_key_values, out.logits[:, -1]
+                          position_ids=nxt_pos, use_cache=True, **{_CACHE_KW: past})
+            past, logits = _cache_of(out), out.logits[:, -1]
             nxt_pos = nxt_pos + 1
         return [Sample(t, l, self.codec.decode(t)) for t, l in zip(toks, lps)]
 
