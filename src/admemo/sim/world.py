@@ -134,21 +134,17 @@ def _sample_vehicles(rng, inter: Intersection, cfg: WorldConfig) -> list[Vehicle
     return vehicles
 
 
-_CONFLICTS: dict = {}
-
-
-def _conflict(a: Vehicle, b: Vehicle) -> bool:
+def _conflict(a: Vehicle, b: Vehicle, cache: dict) -> bool:
+    """Do the paths of a and b conflict inside the box? Cached per scenario by vehicle ids."""
     if a.approach == b.approach:
         return True
-    key = (id(a.path), id(b.path))
-    if key not in _CONFLICTS:
-        if len(_CONFLICTS) > 4096:
-            _CONFLICTS.clear()
-        _CONFLICTS[key] = paths_conflict(a.path, b.path)
-    return _CONFLICTS[key]
+    key = (a.vid, b.vid)
+    if key not in cache:
+        cache[key] = paths_conflict(a.path, b.path)
+    return cache[key]
 
 
-def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float) -> None:
+def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, conflicts: dict) -> None:
     act = [v for v in vehicles if v.active]
     # --- right of way: FCFS by arrival, ties (<= tie_s) yield to the right; one vehicle in the box at a time
     holders = [v for v in act if v.granted_t is not None and not v.cleared]
@@ -163,7 +159,7 @@ def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float) -> Non
                 break
             cand = right[0]
             seen.add(id(cand))
-        if t - cand.arrived_t >= cand.dwell and not any(_conflict(cand, h) for h in holders):
+        if t - cand.arrived_t >= cand.dwell and not any(_conflict(cand, h, conflicts) for h in holders):
             cand.granted_t = t
     # --- longitudinal control (IDM): leader on the same approach, and the stop line until granted
     for v in act:
@@ -200,6 +196,7 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
     n_max = int(cfg.max_sim_s / DT_S)
     end_index = None
     end_delay = rng.uniform(*cfg.end_after_ego_go_s)
+    conflicts: dict = {}
     for k in range(n_max):
         t = k * DT_S
         for v in vehicles:
@@ -214,7 +211,7 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
                 v.rows.append((k, v.s, v.v))  # poses are looked up once per vehicle after the run
         if end_index is not None and k >= end_index + FUTURE_STEPS + 1:
             break
-        _step(vehicles, t, cfg, DT_S)
+        _step(vehicles, t, cfg, DT_S, conflicts)
     else:
         raise RuntimeError(f"seed {seed}: scenario did not finish in {cfg.max_sim_s} s (deadlock?)")
     # the clip starts 3-5 s before the ego comes to rest (earlier simulated time is burn-in)
