@@ -240,7 +240,7 @@ def arrival_mcq(paired: list[VehicleEvents], ego: VehicleEvents, t_vqa: float, r
     if len(vs) == 2:
         o = vs[1]
         d = times[0] - times[1]
-        opts = [f"The ego vehicle arrived at the crossing earlier.", f"{o.name[0].upper()}{o.name[1:]} arrived at the crossing earlier.",
+        opts = ["The ego vehicle arrived at the crossing earlier.", f"{o.name[0].upper()}{o.name[1:]} arrived at the crossing earlier.",
                 "Both arrived at the crossing within 0.5 seconds of each other."]
         truth = [d < -TIE_S, d > TIE_S, abs(d) <= TIE_S]
         perm = rng.permutation(3)

@@ -24,7 +24,7 @@ def draw_bev(ax, clip, index: int, trajectories: dict[str, np.ndarray] | None = 
     ex, ey = e.xyz_m[index, :2]
     m = clip.meta
     if "box_half_m" in m:  # the embedded world's roads
-        w, b = m["lane_width_m"], m["box_half_m"]
+        w = m["lane_width_m"]
         ax.add_patch(Polygon([[-w, -200], [w, -200], [w, 200], [-w, 200]], color="0.8", zorder=0))
         ax.add_patch(Polygon([[-200, -w], [200, -w], [200, w], [-200, w]], color="0.8", zorder=0))
     ax.plot(e.xyz_m[: index + 1, 0], e.xyz_m[: index + 1, 1], color="k", lw=1)
@@ -73,7 +73,7 @@ def clip_figure(clip, out: Path, n_frames: int = 4, trajectories_at: dict | None
     traj.update(trajectories_at or {})
     draw_bev(ax, clip, idx, traj)
     ax.set_title("bird's-eye view", fontsize=8)
-    ax = fig.add_subplot(gs[:, n_frames:] if n_frames + 2 > n_frames else gs[1, 2:])
+    ax = fig.add_subplot(gs[:, n_frames:])
     ax.axis("off")
     t_end = clip.ego.t_s[kfs[pick[-1]].index]
     lines = []
@@ -86,8 +86,6 @@ def clip_figure(clip, out: Path, n_frames: int = 4, trajectories_at: dict | None
             f"{q.letter(i)}. {o}" + (" *" if i in q.correct else "") for i, o in enumerate(q.options))
     ax.text(0, 1, txt, va="top", fontsize=6.5, family="monospace")
     ax.set_title("memory (newest first) and question", fontsize=8)
-    ax2 = fig.add_subplot(gs[1, 2:n_frames])
-    ax2.axis("off")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -13,7 +13,6 @@ plus loss, KL, clip fraction and grad norm.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import itertools
 import time
