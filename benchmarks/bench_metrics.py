@@ -3,7 +3,7 @@
     python benchmarks/bench_metrics.py [--n 145462] [--k 6] [--loop-n 3000]
 
 Synthetic all-way-stop-like trajectories (stops included). The loop baseline
-(:mod:`admemo.metrics.reference`) runs on the first ``loop_n`` keyframes and is scaled per keyframe
+(``tests/metrics/loop_reference.py``, the test oracle) runs on the first ``loop_n`` keyframes and is scaled per keyframe
 to N for the ratio, since the full loop takes minutes; both results are checked equal on that subset.
 Peak memory is the process's peak RSS increase during the vectorised call (inputs excluded).
 """
@@ -12,12 +12,18 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from admemo.metrics import compute_metrics
-from admemo.metrics.reference import reference_metrics
+
+# The loop baseline is the test oracle in tests/ (not part of the package): a benchmark is a script, so put the
+# repository root on sys.path to import it.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.metrics.loop_reference import reference_metrics  # noqa: E402
 
 
 def rss_mb() -> float:

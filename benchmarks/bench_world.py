@@ -1,4 +1,4 @@
-"""Embedded world throughput: renderer frames/s (tiny and VLM sizes, one core) and builder clips/s.
+"""Embedded world throughput: renderer frames/s per rig camera (tiny and VLM sizes, one core) and builder clips/s.
 
     python benchmarks/bench_world.py [--clips 1000] [--workers 2]
 
@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from admemo.data.allway import BuildConfig, build
+from admemo.sim.camera import default_rig
 from admemo.sim.render import TINY, VLM, make_intrinsics, render_frames
 from admemo.sim.world import scenario_to_clip, simulate
 
@@ -24,12 +25,15 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     scs = [simulate(s) for s in range(5)]
-    for name, size in (("tiny 128x64", TINY), ("VLM 448x256", VLM)):
+    sizes = (("one 90 deg front camera 128x64 (before issue 10)", make_intrinsics(128, 64, 90.0), 0.0),
+             *((f"{c.name} {c.width}x{c.height}", c.intrinsics(), c.yaw_rad) for c in default_rig(*TINY)),
+             ("front 448x256 (VLM)", default_rig(*VLM)[0].intrinsics(), 0.0))
+    for name, intr, yaw in sizes:
         n, t = 0, time.perf_counter()
         for sc in scs:
             clip = scenario_to_clip(sc, "b")
             idx = list(range(0, sc.end_index + 1))
-            render_frames(clip, sc.intersection, make_intrinsics(*size), idx)
+            render_frames(clip, sc.intersection, intr, idx, yaw)
             n += len(idx)
         print(f"renderer {name}: {n / (time.perf_counter() - t):.0f} frames/s (one core, PNG encoding included)")
     with tempfile.TemporaryDirectory() as d:
@@ -37,7 +41,8 @@ def main():
         man = build(BuildConfig(out=Path(d), clips=a.clips, workers=a.workers))
         dt = time.perf_counter() - t
     print(f"builder: {a.clips} clips in {dt:.1f} s with {a.workers} workers = {a.clips / dt:.1f} clips/s "
-          f"({man['attempted']} scenarios tried, skipped {man['skipped']})")
+          f"({man['attempted']} scenarios tried, skipped {man['skipped']}; cameras {list(BuildConfig().world.cameras)}, "
+          f"side frames per keyframe {BuildConfig().world.side_frames})")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 from admemo.agent.grammar import IMAGE
+from admemo.agent.memory import prompt_memory
 from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, driving_prompt, driving_target, memwrite_prompt,
-                                  reference_entries, vqa_prompt)
+                                  vqa_prompt)
 from admemo.schema import read_clips
 
 
@@ -10,7 +11,7 @@ def test_prompts_for_every_mode_and_memory_mode(tiny_data):
     k = 5
     for mode in ("none", "cot", "ours", "reference"):
         spec = AgentSpec.for_bins(128, 8, 5, mode, window=3)
-        entries = reference_entries(spec, clip, k)
+        entries = prompt_memory(spec, clip, k)
         p = driving_prompt(spec, clip, fr, k, entries)
         assert p.text.startswith(IMAGE * 4 + "<|traj_history_start|>") and p.text.endswith("Drive.\n")
         assert p.images.shape[0] == 4

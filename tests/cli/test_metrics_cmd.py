@@ -24,4 +24,5 @@ def test_metrics_command(tmp_path, capsys):
 
 def test_unknown_command_is_usage_error(capsys):
     assert main(["nope"]) == 2
-    assert "usage" in capsys.readouterr().out
+    err = capsys.readouterr().err
+    assert "unknown command 'nope'" in err and "usage" in err

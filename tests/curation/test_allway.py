@@ -43,7 +43,7 @@ AHEAD = (-np.pi / 2, (-1.75, 10.0))  # heading south
 def test_roles_and_events():
     ev = vehicle_events(make({"a": (3.2, 5.0, *LEFT), "b": (4.5, 8.0, *RIGHT), "c": (2.0, 4.0, *AHEAD)}))
     names = [v.name for v in ev]
-    assert names[0] == "the ego vehicle" and set(names[1:]) == {"the left car", "the right car", "the car ahead"}
+    assert names[0] == "ego" and set(names[1:]) == {"left car", "right car", "ahead car"}
     e = ev[0]
     assert e.arrive_s == pytest.approx(3.0, abs=0.11) and e.go_s == pytest.approx(6.0, abs=0.11)
 
@@ -56,22 +56,22 @@ def test_states_and_memory_text():
     assert state_at(ego, 2.8, 3.2) == 2 and state_at(ego, 4.0, 4.4) == 3
     assert state_at(ego, 5.8, 6.2) == 4 and state_at(ego, 6.6, 7.0) == 5
     m = {round(t[k.index], 1): k.memory for k in clip.keyframes}
-    assert m[1.5] == "The left car and the ego vehicle are moving towards the crossing."
-    assert m[3.1] == "The left car almost arrives at the crossing. The ego vehicle arrives at the crossing."
-    assert m[3.5] == "The left car arrives at the crossing. The ego vehicle is stopping."
-    assert m[5.1] == "The left car seems to start moving. The ego vehicle is stopping."
-    assert m[6.3] == "The left car is passing the crossing. The ego vehicle seems to start moving."
+    assert m[1.5] == "ego approaches; left car approaches"
+    assert m[3.1] == "ego arrives; left car almost arrives"
+    assert m[3.5] == "ego waits; left car arrives"
+    assert m[5.1] == "ego waits; left car starts moving"
+    assert m[6.3] == "ego starts moving; left car passes"
     assert all("\n" not in k.memory and k.cot for k in clip.keyframes)
-    assert memory_text(ev, 9.0, 9.4).endswith("The ego vehicle is passing the crossing.")
+    assert memory_text(ev, 9.0, 9.4) == "ego passes; left car passes"
 
 
 def test_two_car_mcq():
     clip = curate_allway(make({"a": (1.8, 2.6, *LEFT)}))  # left car arrives 1.2 s before the ego
     q = clip.mcq
     assert len(q.options) == 3 and len(q.correct) == 1
-    assert q.options[q.correct[0]] == "The left car arrived at the crossing earlier."
+    assert q.options[q.correct[0]] == "left car arrives earlier"
     tie = curate_allway(make({"a": (3.3, 5.0, *LEFT)})).mcq  # 0.3 s apart: a tie
-    assert tie.options[tie.correct[0]].startswith("Both arrived")
+    assert tie.options[tie.correct[0]] == "ego and left car arrive within 0.5 seconds"
     assert "Thus, the answer is" in tie.rationale
 
 
@@ -80,7 +80,7 @@ def test_three_car_tie_has_several_correct_options():
     q = clip.mcq
     assert len(q.options) == 6 and len(q.correct) == 2  # ego = left > right: two orders hold
     import re
-    nums = {v: k for k, v in re.findall(r"(\d)\. (\w+ ?\w*) arrives", q.question)}
+    nums = {v: k for k, v in re.findall(r"(\d)\. (\w+ ?\w*) arrives", q.question.split("Events: ")[1])}
     right = nums["right car"]
     for i in q.correct:
         assert q.options[i].endswith(right)  # the right car came last in every correct order

@@ -31,3 +31,31 @@ def test_reduced_reproduce(tmp_path):
     r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
                             rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20, name="rl_ours_dacapo"))
     assert json.dumps(r["metrics"], sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+def _bad_input():
+    from admemo.errors import AdmemoError
+    raise AdmemoError("data/test.parquet: clip 'c1': keyframes: not sorted")
+
+
+def test_a_failing_lane_is_reported_in_one_line(tmp_path, capfd):
+    """Two lanes in processes: one stage fails on bad input, the other lane stops waiting for it."""
+    import multiprocessing as mp
+
+    from admemo.errors import AdmemoError
+    from admemo.eval.reproduce import _lane_failure, _lane_process
+    (tmp_path / "stages").mkdir()
+    stages = {"bad": ([], _bad_input), "after": (["bad"], lambda: None), "ok": ([], lambda: None)}
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_lane_process, args=(tmp_path, lane, stages, 1)) for lane in (["bad"], ["ok", "after"])]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert [p.exitcode for p in procs] == [2, 3]
+    assert (tmp_path / "stages" / "ok.done").exists() and not (tmp_path / "stages" / "after.done").exists()
+    err = _lane_failure(tmp_path)
+    assert isinstance(err, AdmemoError)
+    assert str(err) == ("reproduce: stage 'bad' failed: data/test.parquet: clip 'c1': keyframes: not sorted; "
+                        "rerun to resume (finished stages are kept)")
+    assert "Traceback" not in capfd.readouterr().err

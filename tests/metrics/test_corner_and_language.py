@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from admemo.metrics import box_corners, compute_metrics, decode_success_rate, mcq_accuracy, mcq_correct
+from admemo.geometry import box_corners_3d as box_corners
+from admemo.metrics import compute_metrics, decode_success_rate, mcq_accuracy, mcq_correct
 
 
 def test_box_corners():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from admemo.metrics import compute_metrics
-from admemo.metrics.reference import reference_metrics
+from tests.metrics.loop_reference import reference_metrics
 
 
 def synthetic_stop_data(n, k, seed):

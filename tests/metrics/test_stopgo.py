@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from admemo.geometry import METRICS
 from admemo.metrics import compute_metrics, first_stop
 
 
@@ -24,7 +25,7 @@ def metrics_of(preds, gt=GT):
 
 
 def test_first_stop_runs():
-    s = first_stop(np.array([[1, 0.1, 1, 0.1, 0.1, 1.0], [0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1]]), 0.5, 0.2)
+    s = first_stop(np.array([[1, 0.1, 1, 0.1, 0.1, 1.0], [0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1]]), METRICS)
     assert s.found.tolist() == [True, True, False]
     assert s.start.tolist() == [3, 0, 6] and s.end.tolist() == [5, 6, 6]  # single 0.1 s dip is no stop
     assert s.to_horizon.tolist() == [False, True, False]

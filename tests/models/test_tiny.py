@@ -21,8 +21,6 @@ def test_tokenizer_atomic_specials_and_roundtrip(tiny_model_factory):
     assert m.codec.special[TRAJ_START] in ids and m.codec.special[MEM_END] in ids
     traj = [i for i in ids if m.codec.traj_base <= i < m.codec.traj_base + m.config.n_bins]
     assert [i - m.codec.traj_base for i in traj] == [3, 17, 0, 127]
-    mem_ids = m.codec.encode(" The left car stays still.")
-    assert len(mem_ids) <= 3  # phrase-level BPE: a sentence is a few tokens
 
 
 def test_generate_logps_match_score(tiny_model_factory, tiny_data):

@@ -69,6 +69,13 @@ def test_memory_modes(tiny_model_factory, tiny_data):
     assert p[0] == p[1] and clip.keyframes[2].memory in p[0]  # curated memory, newest first
     none = run_rollouts(m, spec_for(m, "none", 30), [clip], 1, max_new_tokens=4, vqa=False)
     assert all("Memory:" not in r.prompt.text for r in none.records)
+    # reference CoT (CoT-as-memory fed the curated CoT), window 2: the last two CoTs, newest first, in every rollout
+    cot = run_rollouts(m, spec_for(m, "reference", 2, "cot"), [clip], 2, max_new_tokens=4)
+    kf = clip.keyframes
+    block = f"Memory:\n[-0.4s] {kf[2].cot}\n[-0.8s] {kf[1].cot}\nDrive."
+    assert all(block in r.prompt.text for r in cot.records if r.step == 3)
+    vqa = [r.prompt.text for r in cot.records if r.step < 0]
+    assert len(vqa) == 2 and all(f"[-0.4s] {kf[-1].cot}\n[-0.8s] {kf[-2].cot}\nQuestion:" in t for t in vqa)
 
 
 def test_batched_equals_naive_when_greedy(tiny_model_factory, tiny_data):

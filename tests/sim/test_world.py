@@ -83,15 +83,39 @@ def test_every_vehicle_stops_fully_at_its_line(scenarios):
         assert sc.speed_mps.max() < 13.0
 
 
-def test_cowaiting_is_common(scenarios):
-    co = 0
+def test_asked_vehicles_arrive_where_placed(scenarios):
+    """Asked vehicles stop earlier / within 0.3 s / later than the ego by the configured offsets (the
+    solo pre-simulation places arrivals exactly, up to the 0.1 s step of spawning and stop detection)."""
+    cfg, tol = WorldConfig(), 0.21
+    seen = {"earlier": 0, "tie": 0, "later": 0}
     for sc in scenarios:
-        e0, e1 = sc.arrived_s[0], sc.granted_s[0]
-        for a, g in zip(sc.arrived_s[1:], sc.granted_s[1:]):
-            if a is not None and e0 is not None and e1 is not None and a < e1 and (g is None or g > e0):
-                co += 1
-                break
-    assert co / len(scenarios) > 0.5
+        e = sc.stop_s[0]
+        assert e is not None and sc.asked[0] is False
+        for a, s in zip(sc.asked[1:], sc.stop_s[1:]):
+            if not a or s is None:
+                continue
+            d = s - e
+            if -cfg.earlier_s[1] - tol <= d <= -cfg.earlier_s[0] + tol:
+                seen["earlier"] += 1
+            elif abs(d) <= cfg.tie_offset_s + tol:
+                seen["tie"] += 1
+            elif cfg.later_s[0] - tol <= d <= cfg.later_s[1] + tol:
+                seen["later"] += 1
+            else:
+                raise AssertionError((sc.seed, d))
+    assert min(seen.values()) >= 8, seen
+
+
+def test_clip_cut_keeps_asked_arrivals_inside(scenarios):
+    """The clip starts 2.5-4 s before the first asked / ego stop and its VQA frame comes >= 0.8 s after
+    the last one and 0.4-1.6 s (or more) after the ego departs."""
+    cfg = WorldConfig()
+    for sc in scenarios:
+        stops = [s for a, s, i in zip(sc.asked, sc.stop_s, sc.ids) if (a or i == "ego") and s is not None]
+        assert cfg.lead_in_s[0] - 0.11 <= min(stops) <= cfg.lead_in_s[1] + 0.11, (sc.seed, min(stops))
+        t_vqa = sc.t_s[sc.end_index]
+        assert t_vqa >= max(stops) + cfg.end_after_arrival_s - 1e-6, sc.seed
+        assert t_vqa >= sc.granted_s[0] + cfg.end_after_ego_go_s[0], sc.seed
 
 
 def test_scenario_to_clip_is_valid_and_long_enough():

@@ -1,4 +1,4 @@
-"""Output grammar of the agent (DESIGN.md) and a parser that never raises.
+"""Output grammar of the agent (docs/design.md) and a parser that never raises.
 
 Driving mode::
 
@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+
+from admemo.defaults import WINDOW
 
 COT_START, COT_END = "<|cot_start|>", "<|cot_end|>"
 MEM_START, MEM_END = "<|mem_start|>", "<|mem_end|>"
@@ -46,7 +48,12 @@ def render_answer(rationale: str, letter: str) -> str:
     return f"{ANS_START} {rationale} Answer: {letter} {ANS_END}"
 
 
-def render_memory_block(entries: list[str | None], dt_s: float = 0.4, window: int = 50) -> str:
+def age_label(age_s: float) -> str:
+    """The age tag of a memory line, e.g. ``[-0.4s]`` (age in s, one decimal)."""
+    return f"[-{age_s:.1f}s]"
+
+
+def render_memory_block(entries: list[str | None], dt_s: float = 0.4, window: int = WINDOW) -> str:
     """Memory entries oldest first (as written) -> prompt text, newest first, at most ``window``.
 
     ``None`` (or "") is a slot whose memory failed to decode: it takes its place in time but no line.
@@ -55,7 +62,7 @@ def render_memory_block(entries: list[str | None], dt_s: float = 0.4, window: in
     lines = []
     for age, text in enumerate(reversed(recent), start=1):
         if text:
-            lines.append(f"[-{age * dt_s:.1f}s] {text}")
+            lines.append(f"{age_label(age * dt_s)} {text}")
     return "\n".join(lines)
 
 

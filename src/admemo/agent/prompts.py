@@ -3,72 +3,82 @@
 Order puts what the K rollouts of a step share first (frames, past trajectory) and the per-rollout
 memory last, so image encodings and (in prefix-caching engines) KV caches can be reused::
 
-    <|image|> x4  <|traj_history_start|> <i..>... <|traj_history_end|>
+    <|image|> x F  <|traj_history_start|> <i..>... <|traj_history_end|>
     Memory:
     [-0.4s] ...            (newest first, at most T entries; absent in memory mode "none")
     Drive.
 
-VQA replaces "Drive." with the question and lettered options; memory writing has one frame and
-"Write memory.".
+VQA replaces "Drive." with the question and lettered options; memory writing has the t0 frame of
+each camera and "Write memory.".
+
+Frames are camera-major (``spec.cameras``, ``spec.frames_per_camera``), one ``<|image|>`` each, looked
+up by timestamp (the latest at or before each of t0-0.3 ... t0; never a later frame). Which memory
+entries a prompt gets is decided by :func:`admemo.agent.memory.prompt_memory` alone.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, MEMORY_MODES, TRAJ_END,
+from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, TRAJ_END,
                                   render_answer, render_driving, render_memory_block, render_tokens)
+from admemo.agent.spec import AgentSpec
 from admemo.models.base import PromptInput
-from admemo.schema.clip import FRAMES_PER_KEYFRAME, MCQ, Clip
+from admemo.schema.clip import DT_S, FRAME_TOL_S, FRAMES_PER_KEYFRAME, MCQ, CameraFrames, Clip, ClipError
 from admemo.sim.render import decode_image
-from admemo.trajectory.action_space import HistoryTokenizer, UnicycleActionSpace
 from admemo.trajectory.views import future_xy, history_xy
 
 
-@dataclass(frozen=True)
-class AgentSpec:
-    """Everything that fixes the agent's input/output format (shared by SFT, RL, eval, deployment)."""
-
-    action_space: UnicycleActionSpace
-    history: HistoryTokenizer
-    memory_mode: str = "ours"
-    window: int = 50
-    """Memory horizon T (entries)."""
-    reference_kind: str = "memory"
-    """In memory mode "reference": feed the curated memory ("memory") or the curated CoT ("cot")."""
-
-    def __post_init__(self):
-        if self.memory_mode not in MEMORY_MODES:
-            raise ValueError(f"memory_mode {self.memory_mode!r} not in {MEMORY_MODES}")
-
-    @staticmethod
-    def for_bins(n_bins: int, traj_stride: int = 1, hist_stride: int = 1, memory_mode: str = "ours", window: int = 50,
-                 reference_kind: str = "memory"):
-        return AgentSpec(UnicycleActionSpace(stride=traj_stride, n_bins=n_bins),
-                         HistoryTokenizer(stride=hist_stride, n_bins=n_bins, dx_range=(-0.5 * hist_stride, 3.5 * hist_stride),
-                                          dy_range=(-0.5 * hist_stride, 0.5 * hist_stride)), memory_mode, window,
-                         reference_kind)
-
-
 class ClipFrames:
-    """Decoded frames of a clip's first camera, looked up by timeline index."""
+    """Decoded frames of a clip's cameras, looked up by timestamp (decoded once, on first use).
 
-    def __init__(self, clip: Clip):
-        cam = clip.camera()
-        self.clip = clip
-        self._imgs = [decode_image(b) for b in cam.images]
-        self._index = {int(round(t * 10)): i for i, t in enumerate(cam.t_s)}
+    For each camera, the frame for time t is the latest one stamped at or before t and at most
+    ``tol_s`` older (:meth:`CameraFrames.indices_at_or_before`): never a frame from the future; a
+    camera that does not cover a requested time raises :class:`ClipError` naming clip and camera.
+    """
 
-    def at(self, t_index: int, n: int = FRAMES_PER_KEYFRAME) -> np.ndarray:
-        """(n, H, W, 3) frames at t0-(n-1)dt ... t0; frames before the camera's first repeat it."""
-        t0 = int(round(self.clip.ego.t_s[t_index] * 10))
-        if t0 not in self._index:
-            raise KeyError(f"clip {self.clip.clip_id!r}: no frame at t index {t_index}")
-        first = min(self._index)
-        idx = [self._index[max(k, first)] if max(k, first) in self._index else self._index[t0] for k in range(t0 - n + 1, t0 + 1)]
-        return np.stack([self._imgs[i] for i in idx])
+    def __init__(self, clip: Clip, tol_s: float = FRAME_TOL_S):
+        self.clip, self.tol_s = clip, tol_s
+        self._imgs: dict[tuple[str, int], np.ndarray] = {}
+
+    def _camera(self, name: str | None) -> CameraFrames:
+        try:
+            return self.clip.camera(name)
+        except KeyError:
+            have = [c.name for c in self.clip.cameras]
+            raise ClipError(self.clip.clip_id, "cameras", f"has no camera {name!r} (it has {have})") from None
+
+    def at(self, t_index: int, n: int = FRAMES_PER_KEYFRAME, camera: str | None = None) -> np.ndarray:
+        """(n, H, W, 3) uint8 frames of one camera (None = the first) for t0-(n-1)*0.1 s ... t0, oldest first.
+
+        t0 = clip.ego.t_s[t_index].
+        """
+        cam = self._camera(camera)
+        t0 = float(self.clip.ego.t_s[t_index])
+        idx = cam.indices_at_or_before(t0 - DT_S * np.arange(n - 1, -1, -1), self.tol_s, clip_id=self.clip.clip_id)
+        out = []
+        for i in idx:
+            key = (cam.name, int(i))
+            if key not in self._imgs:
+                self._imgs[key] = decode_image(cam.images[int(i)])
+            out.append(self._imgs[key])
+        return np.stack(out)
+
+    def for_spec(self, spec: AgentSpec, t_index: int, single: bool = False) -> np.ndarray:
+        """(F, H, W, 3) frames of a prompt, camera-major: cam0 f0..f(n0-1), cam1 f0..., each oldest first.
+
+        Cameras and counts come from ``spec.cameras`` / ``spec.frames_per_camera`` (None = the clip's
+        first camera); ``single``: the t0 frame of each camera (memory-writing mode). Every camera
+        must give frames of one size.
+        """
+        names = spec.cameras if spec.cameras is not None else (None,)
+        counts = (1,) * len(names) if single else spec.camera_counts(len(names))
+        parts = [self.at(t_index, n, name) for name, n in zip(names, counts)]
+        shapes = {p.shape[1:] for p in parts}
+        if len(shapes) > 1:
+            raise ClipError(self.clip.clip_id, "cameras", f"{list(names)} have different frame sizes {sorted(shapes)}; "
+                            "a prompt needs one size")
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
 
 def _memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
@@ -91,24 +101,27 @@ def build_vqa(spec: AgentSpec, frames: np.ndarray, entries: list[str | None], qu
     return PromptInput(text, frames, key)
 
 
-def build_memwrite(spec: AgentSpec, frame: np.ndarray, entries: list[str | None], key=None) -> PromptInput:
-    return PromptInput(IMAGE + "\n" + _memory_section(spec, entries) + "Write memory.\n", frame[None], key)
+def build_memwrite(spec: AgentSpec, frames: np.ndarray, entries: list[str | None], key=None) -> PromptInput:
+    """Memory-writing prompt: frames (F, H, W, 3) uint8, the t0 frame of each camera ((H, W, 3): one camera)."""
+    frames = np.asarray(frames)
+    frames = frames[None] if frames.ndim == 3 else frames
+    return PromptInput(IMAGE * len(frames) + "\n" + _memory_section(spec, entries) + "Write memory.\n", frames, key)
 
 
 def driving_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, entries: list[str | None]) -> PromptInput:
     """Prompt at keyframe ``k`` (index into clip.keyframes) given the memory entries written so far."""
     kf = clip.keyframes[k]
-    return build_driving(spec, frames.at(kf.index), history_xy(clip, kf.index), entries, (clip.clip_id, kf.index))
+    return build_driving(spec, frames.for_spec(spec, kf.index), history_xy(clip, kf.index), entries, (clip.clip_id, kf.index))
 
 
 def vqa_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, entries: list[str | None]) -> PromptInput:
     q = clip.mcq
-    return build_vqa(spec, frames.at(clip.vqa_index), entries, q.question, q.options, (clip.clip_id, clip.vqa_index))
+    return build_vqa(spec, frames.for_spec(spec, clip.vqa_index), entries, q.question, q.options, (clip.clip_id, clip.vqa_index))
 
 
 def memwrite_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, entries: list[str | None]) -> PromptInput:
     kf = clip.keyframes[k]
-    return build_memwrite(spec, frames.at(kf.index, 1)[0], entries, (clip.clip_id, kf.index, "single"))
+    return build_memwrite(spec, frames.for_spec(spec, kf.index, single=True), entries, (clip.clip_id, kf.index, "single"))
 
 
 def current_speed(spec: AgentSpec, clip: Clip, k: int) -> float:
@@ -129,14 +142,6 @@ def answer_target(clip: Clip) -> str:
 
 def memwrite_target(clip: Clip, k: int) -> str:
     return f"{MEM_START} {clip.keyframes[k].memory} {MEM_END}"
-
-
-def reference_entries(spec: AgentSpec, clip: Clip, k: int) -> list[str | None]:
-    """Memory entries before keyframe k under teacher forcing: curated memory, or past CoT ('cot')."""
-    if spec.memory_mode == "none":
-        return []
-    src = [kf.cot if spec.memory_mode == "cot" else kf.memory for kf in clip.keyframes[:k]]
-    return src
 
 
 STOP = {"driving": (TRAJ_END,), "vqa": (ANS_END,), "memwrite": (MEM_END,)}

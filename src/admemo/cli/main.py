@@ -1,15 +1,31 @@
-"""Entry point: ``admemo <command> [<subcommand>] [--options]``.
+"""Entry point: ``admemo [--version] [--debug] <command> [<subcommand>] [--options]``.
 
 Commands are config dataclasses with a ``run()`` method, parsed by tyro. Groups (``data``,
-``train``) hold subcommands.
+``train``) hold subcommands. ``admemo --help`` lists every command with the first line of its
+config's docstring (read from the source, so the listing does not import torch).
+
+Options every leaf command understands besides its own fields:
+
+- ``--preset NAME`` (commands whose config has ``presets()``): the named config object gives the
+  defaults; ``admemo train sft --preset tiny --help`` shows the preset's values as the defaults.
+- ``--config PATH``: a run config saved as typed JSON (``sft_config.json``, ``rl_config.json``,
+  ``eval_config.json``, ...) gives the defaults (it wins over ``--preset``); flags still override.
+- ``--debug`` (anywhere, or ``ADMEMO_DEBUG=1``): full tracebacks and debug logging.
+
+Errors: an :class:`~admemo.errors.AdmemoError` (bad input, bad flag value) prints
+``error: <message>`` on one line to stderr and exits 2, with no traceback; tyro's usage errors also
+exit 2; any other exception is a bug: one line naming it and how to get the traceback, exit 1.
 """
 
 from __future__ import annotations
 
+import ast
+import dataclasses
 import importlib
+import importlib.util
 import sys
-
-import tyro
+from pathlib import Path
+from typing import Annotated, Literal, Optional
 
 # name -> "module:Class" (lazy imports keep `admemo --help` fast)
 COMMANDS: dict[str, str | dict[str, str]] = {
@@ -22,11 +38,16 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "train": {
         "sft": "admemo.training.sft:SFTConfig",
         "rl": "admemo.training.rl.trainer:RLConfig",
+        "text": "admemo.training.pretrain:PretrainConfig",
     },
     "eval": "admemo.eval.evaluate:EvalConfig",
     "reproduce": "admemo.eval.reproduce:ReproduceConfig",
     "plot-training": "admemo.viz.curves:PlotTrainingCmd",
+    "memory": {"write": "admemo.portability.writer:MemoryWriteCmd"},
 }
+GROUP_HELP = {"data": "Build, inspect and picture datasets.", "train": "Train a model: SFT (eq. 2) or Da Capo RL."}
+GROUP_HELP["memory"] = "Plug-and-play memory: write AD-Memo memory for any frame sequence."
+DEBUG_HINT = "rerun with --debug (or ADMEMO_DEBUG=1) for the traceback"
 
 
 def _load(spec: str):
@@ -34,31 +55,154 @@ def _load(spec: str):
     return getattr(importlib.import_module(mod), cls)
 
 
+def _first_doc_line(spec: str) -> str:
+    """First line of the class docstring, read from the module's source without importing it."""
+    mod, cls = spec.split(":")
+    try:
+        origin = importlib.util.find_spec(mod).origin
+        tree = ast.parse(Path(origin).read_text())
+    except (AttributeError, ImportError, OSError, SyntaxError):
+        return ""
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef) and node.name == cls:
+            doc = ast.get_docstring(node) or ""
+            line = doc.strip().splitlines()[0] if doc.strip() else ""
+            if line.startswith("``admemo") and ": " in line:  # "``admemo eval``: evaluate ..." -> "Evaluate ..."
+                line = line.split(": ", 1)[1]
+                line = line[:1].upper() + line[1:]
+            return line
+    return ""
+
+
 def _usage(prog: str, table: dict) -> str:
-    return f"usage: {prog} {{{','.join(table)}}} ...\n" + "\n".join(f"  {k}" for k in table)
+    width = max(len(k) for k in table) + 2
+    rows = []
+    for k, v in table.items():
+        desc = GROUP_HELP.get(k, "") if isinstance(v, dict) else _first_doc_line(v)
+        sub = f" ({', '.join(v)})" if isinstance(v, dict) else ""
+        rows.append(f"  {k.ljust(width)}{desc}{sub}")
+    top = prog == "admemo"
+    head = f"usage: {prog} {'[--version] [--debug] ' if top else ''}{{{','.join(table)}}} ..."
+    tail = (f"\nRun '{prog} <command> --help' for a command's options. Global flags: --version, "
+            "--debug (full tracebacks; or ADMEMO_DEBUG=1).") if top else f"\nRun '{prog} <command> --help' for its options."
+    return head + "\n\ncommands:\n" + "\n".join(rows) + "\n" + tail
 
 
-def main(argv: list[str] | None = None):
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _take_option(args: list[str], name: str) -> str | None:
+    """The value of ``--name VALUE`` / ``--name=VALUE`` in args (the last one wins), left in place."""
+    val = None
+    for i, a in enumerate(args):
+        if a == name and i + 1 < len(args):
+            val = args[i + 1]
+        elif a.startswith(name + "="):
+            val = a.split("=", 1)[1]
+    return val
+
+
+def _preset_description(cls, presets: dict) -> str:
+    """One line per preset: its values that differ from the config's plain defaults."""
+    base = presets.get("paper")
+    lines = []
+    for name, p in presets.items():
+        if base is None or p is base:
+            lines.append(f"  {name}: the defaults below when no --preset is given" if p is base else f"  {name}")
+            continue
+        names = [f.name for f in dataclasses.fields(p)]
+        diff = ", ".join(f"{k}={getattr(p, k)!r}" for k in names if getattr(p, k) != getattr(base, k))
+        lines.append(f"  {name}: {diff}")
+    return "Presets (--preset NAME; '--preset NAME --help' shows its values as the defaults):\n" + "\n".join(lines)
+
+
+def _parse(cls, rest: list[str], prog: str):
+    import tyro
+
+    from admemo.cli.configfile import load_config
+    from admemo.errors import AdmemoError
+
+    presets = cls.presets() if hasattr(cls, "presets") else {}
+    preset, config = (_take_option(rest, "--preset") if presets else None), _take_option(rest, "--config")
+    if preset is not None and preset not in presets:
+        raise AdmemoError(f"--preset {preset!r}: not one of {sorted(presets)}")
+    default = presets[preset] if preset else None
+    if config is not None:
+        default = load_config(cls, Path(config))
+    doc = (cls.__doc__ or "").strip().replace("``", "")
+    desc = doc + ("\n\n" + _preset_description(cls, presets) if presets else "")
+    if hasattr(cls, "help_epilog"):
+        desc += "\n\n" + cls.help_epilog()
+    fields = [("cfg", Annotated[cls, tyro.conf.arg(name="")])]
+    if presets:
+        fields.append(("preset", Annotated[Optional[Literal[tuple(presets)]], tyro.conf.arg(  # noqa: UP007
+            help=f"Named defaults ({', '.join(presets)}); see the list above.")], dataclasses.field(default=None)))
+    fields.append(("config", Annotated[Optional[Path], tyro.conf.arg(  # noqa: UP007
+        help="Reload a saved run config (typed JSON, e.g. RUN/sft_config.json) as the defaults; flags override it.")],
+        dataclasses.field(default=None)))
+    wrapper = dataclasses.make_dataclass(f"{cls.__name__}Command", fields)
+    wdefault = None
+    if default is not None:
+        wdefault = wrapper(cfg=default, **({"preset": preset} if presets else {}), config=None if config is None else Path(config))
+    return tyro.cli(wrapper, args=rest, prog=prog, description=desc, default=wdefault).cfg
+
+
+def _dispatch(argv: list[str]) -> int:
     table, prog = COMMANDS, "admemo"
     while argv and argv[0] in table and isinstance(table[argv[0]], dict):
         prog, table, argv = f"{prog} {argv[0]}", table[argv[0]], argv[1:]
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in table:
-        print(_usage(prog, table))
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
+        ok = bool(argv) and argv[0] in ("-h", "--help")
+        if argv and not ok:
+            print(f"error: unknown command {argv[0]!r} for {prog}", file=sys.stderr)
+        print(_usage(prog, table), file=sys.stdout if ok else sys.stderr)
+        return 0 if ok else 2
     name, rest = argv[0], argv[1:]
-    cls = _load(table[name])
-    default = None
-    if hasattr(cls, "presets") and "--preset" in rest and not hasattr(cls, "preset"):
-        i = rest.index("--preset")
-        presets = cls.presets()
-        if i + 1 >= len(rest) or rest[i + 1] not in presets:
-            print(f"--preset takes one of {sorted(presets)}")
-            return 2
-        default, rest = presets[rest[i + 1]], rest[:i] + rest[i + 2:]
-    cfg = tyro.cli(cls, args=rest, prog=f"{prog} {name}", default=default)
+    cfg = _parse(_load(table[name]), rest, f"{prog} {name}")
     cfg.run()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    import traceback
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--version"]:
+        from admemo import __version__
+        print(f"admemo {__version__}")
+        return 0
+    debug_flag = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    from admemo.errors import AdmemoError
+    from admemo.logs import debug_requested, setup_logging
+    debug = debug_requested(debug_flag)
+    import logging
+    log = logging.getLogger("admemo")
+    saved = (list(log.handlers), log.level, log.propagate)  # main() called from Python leaves logging as it was
+    setup_logging(debug)
+    try:
+        return _dispatch(argv)
+    except AdmemoError as e:
+        if debug:
+            traceback.print_exc()
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `admemo ... | head`: the reader left; nothing more to say
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as e:  # a bug, not bad input: say so in one line unless asked for the traceback
+        if debug:
+            traceback.print_exc()
+        print(f"error: unexpected {type(e).__name__}: {_one_line(e)} ({DEBUG_HINT})", file=sys.stderr)
+        return 1
+    finally:
+        log.handlers[:], log.propagate = saved[0], saved[2]
+        log.setLevel(saved[1])
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ class MetricsCmd:
     """Compute every metric of App. B.1 from a predictions file (.npz, docs/format.md)."""
 
     predictions: tyro.conf.Positional[Path]
+    """Predictions file (.npz) written by admemo eval or by your own code (docs/format.md)."""
     out: Path | None = None
     """JSON output (default: next to the predictions, <name>.metrics.json)."""
     name: str = "model"
@@ -25,7 +26,13 @@ class MetricsCmd:
     bootstrap: int = 0
     """Bootstrap resamples over clips for 95% CIs (0: none)."""
     seed: int = 0
+    """Seed of the bootstrap."""
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    """Metric thresholds (App. B.1 defaults)."""
+
+    def __post_init__(self):
+        from admemo.cli import checks
+        checks.at_least(self, 0, "bootstrap")
 
     def run(self) -> dict:
         d = load_predictions(self.predictions)

@@ -10,24 +10,40 @@ Clip filter: (1) the ego stops; (2) another vehicle stops with its stop period n
 apart from the ego's; (3) at most one vehicle is already stopped when the clip starts.
 Roles (ahead / left / right) come from each vehicle's heading relative to the ego's.
 Memory entry of keyframe i describes the interval (t_{i-1}, t_i] with one of six states per
-vehicle: moving towards / almost arrives at / arrives at the crossing, stays still (ego: is
-stopping), seems to start moving, is passing the crossing.
+vehicle, in the compact grammar of :mod:`admemo.curation.memory` (``ego waits; left car arrives``).
+
+Departures from the paper (issue 10; docs/allway.md):
+- The question asks only about vehicles whose arrival is an ``arrives`` statement in memory
+  (paired vehicles stopped at the clip start, or arriving outside the keyframes, are left out and
+  counted in ``meta["n_paired_excluded"]``).
+- The answer is computed on the memory's 0.4 s grid: a vehicle's arrival time is the time of the
+  keyframe whose entry says it arrives, ties are |difference| <= 0.5 s there (same or adjacent
+  entries). The rationale cites those entries with the ages the VQA prompt stamps on them
+  (``[-5.2s] left car arrives``), so every fact in it is in the prompt.
+- Options and question lines use the memory's vehicle names (``left car arrives earlier``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import re
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from admemo.curation.memory import (EGO, ORDINALS, STATES, entry_age_s, format_age, format_entry,  # noqa: F401
+                                    parse_memory_entry, vehicle_name)
+from admemo.geometry import CURATION, box_corners_3d, stop_runs, track_speeds  # stop: <= 0.3 m/s for >= 0.2 s
 from admemo.schema.clip import DT_S, FUTURE_STEPS, HISTORY_STEPS, KEYFRAME_STRIDE, MCQ, Clip, ClipError, Keyframe
+from admemo.sim.camera import box_pixel_bound, visible_px
 from admemo.trajectory.frames import wrap_angle
 from admemo.trajectory.views import future_xy
 
-V_STOP_MPS, MIN_STOP_S, PAIR_GAP_S, TIE_S, ALMOST_S = 0.3, 0.2, 1.0, 0.5, 1.2
+PAIR_GAP_S, TIE_S, ALMOST_S = 1.0, 0.5, 1.2
+MIN_VISIBLE_PX = 12.0
+"""A vehicle counts as visible in a frame when its projected box covers at least this many pixels."""
 
 
 class CurationSkip(Exception):
@@ -42,40 +58,13 @@ class CurationSkip(Exception):
 class VehicleEvents:
     """Stop/go events of one vehicle (times in s on the clip timeline; arrive None = never stopped)."""
 
-    name: str  # "the car ahead", "the left car", "the ego vehicle", ...
-    short: str  # "car ahead", "left car", "ego"
+    name: str  # vehicle name of the memory grammar: "ego", "left car", "second right car", ...
     arrive_s: float | None
     go_s: float | None
     stopped_at_start: bool
     first_s: float
     last_s: float
-
-
-def stop_runs(speed: np.ndarray, valid: np.ndarray | None = None) -> list[tuple[int, int]]:
-    """All runs [start, end) of speed <= 0.3 m/s lasting >= 0.2 s."""
-    slow = speed <= V_STOP_MPS
-    if valid is not None:
-        slow &= valid
-    runs, k, n = [], 0, len(slow)
-    min_len = int(round(MIN_STOP_S / DT_S))
-    while k < n:
-        if slow[k]:
-            e = k
-            while e < n and slow[e]:
-                e += 1
-            if e - k >= min_len:
-                runs.append((k, e))
-            k = e
-        else:
-            k += 1
-    return runs
-
-
-def _agent_speed(xy: np.ndarray) -> np.ndarray:
-    v = np.zeros(len(xy))
-    v[1:] = np.linalg.norm(np.diff(xy, axis=0), axis=1) / DT_S
-    v[0] = v[1] if len(v) > 1 else 0.0
-    return v
+    track: int = -1  # index into clip.agents (-1: the ego)
 
 
 def _role(rel_heading: float) -> str:
@@ -92,12 +81,12 @@ def vehicle_events(clip: Clip) -> list[VehicleEvents]:
     cid, t = clip.clip_id, clip.ego.t_s
     if not clip.ego.valid.all():
         raise CurationSkip(cid, "ego_gap", "ego track has invalid samples")
-    runs = stop_runs(clip.ego.speed_mps)
+    runs = stop_runs(clip.ego.speed_mps, CURATION)
     if not runs:
         raise CurationSkip(cid, "ego_never_stops")
     ks, ke = runs[-1]
     ego_yaw = clip.ego.yaw_rad[ks]
-    out = [VehicleEvents("the ego vehicle", "ego", float(t[ks]), float(t[ke]) if ke < len(t) else None, ks == 0,
+    out = [VehicleEvents(EGO, float(t[ks]), float(t[ke]) if ke < len(t) else None, ks == 0,
                          float(t[0]), float(t[-1]))]
     roles: dict[str, int] = {}
     a = clip.agents
@@ -113,8 +102,7 @@ def vehicle_events(clip: Clip) -> list[VehicleEvents]:
         xy = a.xyz_m[j, idx, :2]
         if not np.isfinite(xy).all():
             raise CurationSkip(cid, "nan_track", f"agent {a.ids[j]!r} has NaN positions")
-        sp = _agent_speed(xy)
-        r = stop_runs(sp)
+        r = stop_runs(track_speeds(xy), CURATION)
         if not r:
             if idx[0] == 0 or (t[idx[-1]] >= t[-1] - 3.0 and t[idx[0]] >= t[ks]):
                 # moving when the clip starts (its stop, if any, came before), or appears while the ego waits
@@ -125,14 +113,16 @@ def vehicle_events(clip: Clip) -> list[VehicleEvents]:
         role = _role(a.yaw_rad[j, idx[s0]] - ego_yaw)
         roles[role] = roles.get(role, 0) + 1
         raw.append((role, float(t[idx[s0]]), float(t[idx[s1]]) if s1 < len(idx) else None, idx[s0] == 0,
-                    float(t[idx[0]]), float(t[idx[-1]])))
+                    float(t[idx[0]]), float(t[idx[-1]]), j))
     order: dict[str, int] = {}
-    for role, arr, go, at0, f, l in sorted(raw, key=lambda r: r[1]):
-        base = {"ahead": "car ahead", "left": "left car", "right": "right car", "same": "car in the ego lane"}[role]
+    for role, arr, go, at0, f, l, j in sorted(raw, key=lambda r: (r[4], r[1])):  # numbered by first appearance
+        base = {"ahead": "ahead car", "left": "left car", "right": "right car", "same": "ego-lane car"}[role]
         if roles[role] > 1:
             order[role] = order.get(role, 0) + 1
-            base = f"{['first', 'second', 'third', 'fourth'][order[role] - 1]} {base}"
-        out.append(VehicleEvents(f"the {base}", base, arr, go, at0, f, l))
+            if order[role] > len(ORDINALS):
+                raise CurationSkip(cid, "too_many_vehicles", f"more than {len(ORDINALS)} vehicles with role {base!r}")
+            base = vehicle_name(base, order[role])
+        out.append(VehicleEvents(base, arr, go, at0, f, l, j))
     return out
 
 
@@ -155,10 +145,6 @@ def check_filter(clip: Clip, ev: list[VehicleEvents]) -> list[VehicleEvents]:
     return paired
 
 
-STATE_TEXT = ("moving towards the crossing", "almost arrives at the crossing", "arrives at the crossing",
-              "stays still", "seems to start moving", "passing the crossing")
-
-
 def state_at(v: VehicleEvents, t_prev: float, t_cur: float) -> int | None:
     """State index of a vehicle in the interval (t_prev, t_cur]; None when not seen yet / any more."""
     if t_cur < v.first_s or t_prev > v.last_s:
@@ -176,40 +162,16 @@ def state_at(v: VehicleEvents, t_prev: float, t_cur: float) -> int | None:
     return 3
 
 
-def _phrase(v: VehicleEvents, state: int, plural: bool = False) -> str:
-    if state == 3 and v.short == "ego":
-        return "is stopping"
-    if state == 0:
-        return "are moving towards the crossing" if plural else "is moving towards the crossing"
-    if state == 5:
-        return "are passing the crossing" if plural else "is passing the crossing"
-    return STATE_TEXT[state]
-
-
-def _join(names: list[str]) -> str:
-    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + ", and " + names[-1] if len(names) > 2 else " and ".join(names)
-
-
 def memory_text(vehicles: list[VehicleEvents], t_prev: float, t_cur: float) -> str:
-    """One sentence per vehicle (ego last); vehicles moving towards the crossing are merged."""
-    items = [(v, state_at(v, t_prev, t_cur)) for v in vehicles[1:] + vehicles[:1]]
-    items = [(v, s) for v, s in items if s is not None]
-    moving = [v for v, s in items if s == 0]
-    sents = []
-    if len(moving) > 1:
-        names = [v.name for v in moving]
-        sents.append(f"{_join(names)[0].upper()}{_join(names)[1:]} are moving towards the crossing.")
-    for v, s in items:
-        if s == 0 and len(moving) > 1:
-            continue
-        sents.append(f"{v.name[0].upper()}{v.name[1:]} {_phrase(v, s)}.")
-    return " ".join(sents)
+    """Memory entry of the interval (t_prev, t_cur]: ``"ego waits; left car arrives"`` (curation.memory)."""
+    states = {v.name: s for v in vehicles if (s := state_at(v, t_prev, t_cur)) is not None}
+    return format_entry(states)
 
 
-def cot_text(vehicles: list[VehicleEvents], t_cur: float) -> str:
+def cot_text(vehicles: list[VehicleEvents], t_cur: float, t_prev: float | None = None) -> str:
     """Short ego-centric reasoning about what the ego does next and why."""
     ego = vehicles[0]
-    s = state_at(ego, t_cur - KEYFRAME_STRIDE * DT_S, t_cur)
+    s = state_at(ego, t_cur - KEYFRAME_STRIDE * DT_S if t_prev is None else t_prev, t_cur)
     if s in (0,):
         return "Keep driving toward the intersection and prepare to stop at the stop sign."
     if s in (1, 2):
@@ -227,61 +189,23 @@ def cot_text(vehicles: list[VehicleEvents], t_cur: float) -> str:
     return "Continue through the intersection and accelerate."
 
 
-def _order_ok(order: tuple[int, ...], times: list[float]) -> bool:
-    """Does 'a >= b >= c ...' hold: each event no later than the next, ties within 0.5 s allowed?"""
-    return all(times[a] - times[b] <= TIE_S + 1e-9 for a, b in zip(order, order[1:]))
+def keyframe_intervals(t: np.ndarray, kf_idx: list[int]) -> list[tuple[float, float]]:
+    """(t_prev, t_cur] of each keyframe's memory entry, taken from the timeline ``t`` itself: event times
+    are timeline values, so each falls in exactly one interval (``t[k] - 0.4`` in floats can miss by 1e-16)."""
+    return [(float(t[k - KEYFRAME_STRIDE]), float(t[k])) for k in kf_idx]
 
 
-def arrival_mcq(paired: list[VehicleEvents], ego: VehicleEvents, t_vqa: float, rng: np.random.Generator) -> MCQ:
-    """The arrival-order question of App. D.1 (two vehicles: who arrived first; three+: six orders)."""
-    vs = [ego] + paired
-    times = [v.arrive_s if not v.stopped_at_start else v.first_s for v in vs]
-    ago = [t_vqa - x for x in times]
-    if len(vs) == 2:
-        o = vs[1]
-        d = times[0] - times[1]
-        opts = ["The ego vehicle arrived at the crossing earlier.", f"{o.name[0].upper()}{o.name[1:]} arrived at the crossing earlier.",
-                "Both arrived at the crossing within 0.5 seconds of each other."]
-        truth = [d < -TIE_S, d > TIE_S, abs(d) <= TIE_S]
-        perm = rng.permutation(3)
-        options = tuple(opts[i] for i in perm)
-        correct = tuple(int(k) for k, i in enumerate(perm) if truth[i])
-        question = ("Which vehicle arrived at the crossing earlier, the ego vehicle or " + o.name
-                    + "? Arrivals within 0.5 seconds of each other count as simultaneous.")
-        rel = "=" if abs(d) <= TIE_S else (">" if d < 0 else "<")
-        rationale = (f"According to the history, the ego vehicle arrives at the crossing {ago[0]:.1f} seconds ago and "
-                     f"{o.name} arrives at the crossing {ago[1]:.1f} seconds ago, so ego {rel} {o.short}.")
-    else:
-        ev_order = rng.permutation(len(vs))  # numbering of the events in the question
-        num = {int(v): k + 1 for k, v in enumerate(ev_order)}
-        lines = [f"{k + 1}. {vs[v].short} arrives at the crossing" for k, v in enumerate(ev_order)]
-        perms = list(itertools.permutations(range(len(vs))))
-        good = [p for p in perms if _order_ok(p, times)]
-        bad = [p for p in perms if not _order_ok(p, times)]
-        if len(perms) <= 6:
-            chosen = perms
-        else:  # 4+ vehicles: six options, one or two of them correct when possible
-            n_g = min(len(good), max(1, 6 - len(bad)), 2) if len(bad) >= 4 else 6 - len(bad)
-            g = [good[i] for i in rng.choice(len(good), n_g, replace=False)]
-            b = [bad[i] for i in rng.choice(len(bad), 6 - len(g), replace=False)]
-            chosen = g + b
-        chosen = [chosen[i] for i in rng.permutation(len(chosen))]
-        options = tuple(" >= ".join(str(num[v]) for v in p) for p in chosen)
-        correct = tuple(k for k, p in enumerate(chosen) if _order_ok(p, times))
-        question = ("Determine the chronological arrival order of the following vehicles at the crossing. Here, "
-                    "'>' means that the event on the left occurred more than 0.5 seconds earlier, while '=' means that "
-                    "the two events occurred within 0.5 seconds of each other; '>=' means 'no later than' and allows "
-                    "either relation. If multiple answers apply, choose any correct one. " + " ".join(lines))
-        srt = sorted(range(len(vs)), key=lambda i: times[i])
-        rel = " ".join(f"{num[a]} {'=' if times[b] - times[a] <= TIE_S else '>'}" for a, b in zip(srt, srt[1:]))
-        facts = ", ".join(f"{vs[i].name} arrives at the crossing ({num[i]}) {ago[i]:.1f} seconds ago" for i in srt[::-1])
-        rationale = f"According to the history, {facts}. So the order is {rel} {num[srt[-1]]}."
-    letters = ", ".join(MCQ.letter(i) for i in correct)
-    return MCQ(question, options, correct, rationale + f" Thus, the answer is {letters.split(', ')[0]}.")
+def curate_allway(clip: Clip, seed: int = 0, rig: tuple | None = None,
+                  min_visible_px: float = MIN_VISIBLE_PX, drop_unseen: bool = True) -> Clip:
+    """Label a tracks-only clip; raises CurationSkip (reason) or ClipError (schema).
 
-
-def curate_allway(clip: Clip, seed: int = 0) -> Clip:
-    """Label a tracks-only clip; raises CurationSkip (reason) or ClipError (schema)."""
+    ``rig``: the cameras (:class:`~admemo.sim.camera.CameraSpec`) whose frames the agent sees; when
+    given, every memory statement about another vehicle is checked against the vehicle's visibility
+    (projected box with >= ``min_visible_px`` pixels in some camera at one of the keyframe's frame
+    times); the unsupported ones are counted in ``meta["unseen_statements"]`` (of
+    ``meta["statements"]``) and, with ``drop_unseen``, left out of the memory (a vehicle whose
+    'arrives' statement is left out is then not asked about).
+    """
     try:
         clip.validate()
     except ClipError as e:
@@ -300,19 +224,158 @@ def curate_allway(clip: Clip, seed: int = 0) -> Clip:
         raise CurationSkip(clip.clip_id, "too_short", "no room for the VQA frame")
     if ev[0].arrive_s > t[kf_idx[-1]]:
         raise CurationSkip(clip.clip_id, "ego_stops_after_last_keyframe")
-    vehicles = [ev[0]] + [v for v in ev[1:]]
-    kfs = []
-    for k in kf_idx:
-        tc = float(t[k])
-        kfs.append(Keyframe(k, memory_text(vehicles, tc - KEYFRAME_STRIDE * DT_S, tc), cot_text(vehicles, tc),
-                            future_xy(clip, k)))
+    step_s = KEYFRAME_STRIDE * DT_S  # entry spacing, s
+    states = [{v.name: s for v in ev if (s := state_at(v, t0, t1)) is not None}
+              for t0, t1 in keyframe_intervals(t, kf_idx)]
+    n_statements = sum(len(st) - (EGO in st) for st in states)
+    unseen = unseen_statements(clip, kf_idx, states, ev, rig, min_visible_px) if rig is not None else []
+    if drop_unseen:  # memory states only what the cameras show
+        for k, name in unseen:
+            del states[kf_idx.index(k)][name]
+    # age of each vehicle's 'arrives' entry as the VQA prompt stamps it (newest entry = 0.4 s)
+    ages = {name: entry_age_s(len(kf_idx) - i, step_s) for i, st in enumerate(states)
+            for name, s in st.items() if s == STATES.index("arrives")}
+    if EGO not in ages:
+        raise CurationSkip(clip.clip_id, "ego_arrival_not_in_memory", "the ego arrives before the first keyframe")
+    asked = [v for v in paired if v.name in ages and not v.stopped_at_start]
+    if not asked:
+        raise CurationSkip(clip.clip_id, "arrival_not_in_memory",
+                           "no vehicle paired with the ego has its arrival in memory")
+    kfs = [Keyframe(k, format_entry(st), cot_text(ev, float(t[k]), float(t[k - KEYFRAME_STRIDE])), future_xy(clip, k)) for k, st in zip(kf_idx, states)]
     rng = np.random.default_rng([seed, zlib.crc32(clip.clip_id.encode())])
-    mcq = arrival_mcq(paired, ev[0], float(t[vqa]), rng)
+    mcq = arrival_mcq([EGO] + [v.name for v in asked], ages, rng)
     if len(mcq.correct) == len(mcq.options):
         raise CurationSkip(clip.clip_id, "trivial_mcq", "every option is correct (all arrivals tie)")
-    meta = dict(clip.meta, n_paired=len(paired), cowait_s=_cowait(ev[0], paired),
-                arrivals={v.short: v.arrive_s for v in ev}, goes={v.short: v.go_s for v in ev})
+    q_ages = [ages[EGO]] + [ages[v.name] for v in asked]
+    meta = dict(clip.meta, n_paired=len(asked), n_paired_excluded=len(paired) - len(asked),
+                cowait_s=_cowait(ev[0], asked), first_arrival_age_s=float(max(q_ages)),
+                arrival_ages_s={name: ages[name] for name in [EGO] + [v.name for v in asked]},
+                arrivals={v.name: v.arrive_s for v in ev}, goes={v.name: v.go_s for v in ev},
+                statements=n_statements)
+    if rig is not None:
+        meta.update(unseen_statements=len(unseen), unseen_dropped=bool(drop_unseen and unseen),
+                    unseen_detail=[f"{clip.ego.t_s[k]:.1f}s {name}" for k, name in unseen])
     return dataclasses.replace(clip, keyframes=tuple(kfs), mcq=mcq, vqa_index=vqa, meta=meta).validate()
+
+
+def unseen_statements(clip: Clip, kf_idx: list[int], states: list[dict], ev: list[VehicleEvents], rig: tuple,
+                      min_visible_px: float) -> list[tuple[int, str]]:
+    """(timeline index, vehicle name) of every memory statement about a vehicle that no camera of
+    ``rig`` shows with >= ``min_visible_px`` pixels at any of the keyframe's frame times (the
+    camera's ``frames_per_keyframe`` latest frames; occlusion is not modelled)."""
+    a, e = clip.agents, clip.ego
+    track = {v.name: v.track for v in ev[1:]}
+    out, bounds = [], {}
+    for k, st in zip(kf_idx, states):
+        for name in st:
+            if name == EGO:
+                continue
+            j = track[name]
+            if j not in bounds:  # cheap vectorised upper bound of the pixel area: (cameras, T)
+                corners = box_corners_3d(a.xyz_m[j, :, :2], a.yaw_rad[j], a.size_lwh_m[j],
+                                         a.xyz_m[j, :, 2] - a.size_lwh_m[j, 2] / 2)
+                bounds[j] = np.stack([np.where(a.valid[j], box_pixel_bound(c.intrinsics(), c.yaw_rad, e.xyz_m[:, :2],
+                                                                           e.yaw_rad, corners), 0.0) for c in rig])
+            seen = False
+            for ci, cam in enumerate(rig):
+                for kk in range(k, max(0, k - cam.frames_per_keyframe + 1) - 1, -1):
+                    if bounds[j][ci, kk] < min_visible_px:
+                        continue
+                    box = (a.xyz_m[j, kk], float(a.yaw_rad[j, kk]), a.size_lwh_m[j])
+                    if visible_px(cam, (e.xyz_m[kk, :2], float(e.yaw_rad[kk])), box) >= min_visible_px:
+                        seen = True
+                        break
+                if seen:
+                    break
+            if not seen:
+                out.append((k, name))
+    return out
+
+
+def _order_ok(order, times) -> bool:
+    """Does 'a >= b >= c ...' hold: each event no later than the next, ties within 0.5 s allowed?"""
+    return all(times[a] - times[b] <= TIE_S + 1e-6 for a, b in zip(order, order[1:]))
+
+
+TWO_CAR_Q = ("Which arrives at the crossing earlier, ego or {o}? "
+             "Arrivals within 0.5 seconds of each other count as simultaneous.")
+MULTI_Q = ("Determine the chronological arrival order of the following vehicles at the crossing. Here, "
+           "'>' means that the event on the left occurred more than 0.5 seconds earlier, while '=' means that "
+           "the two events occurred within 0.5 seconds of each other; '>=' means 'no later than' and allows "
+           "either relation. If multiple answers apply, choose any correct one. Events: ")
+_TWO_RE = re.compile(r"^Which arrives at the crossing earlier, ego or (.+?)\? ")
+_EVENT_RE = re.compile(r"(\d+)\. (.+?) arrives(?= \d+\. |$)")
+
+
+def question_vehicles(question: str) -> list[str]:
+    """Vehicle names an arrival-order question asks about (two-car: [ego, other]; else numbered 1..n)."""
+    if m := _TWO_RE.match(question):
+        return [EGO, m.group(1)]
+    if MULTI_Q in question:
+        ev = _EVENT_RE.findall(question.split(MULTI_Q, 1)[1])
+        if [int(k) for k, _ in ev] == list(range(1, len(ev) + 1)) and ev:
+            return [name for _, name in ev]
+    raise ValueError(f"not an arrival-order question of this curation: {question[:80]!r}")
+
+
+def option_holds(question: str, option: str, times: dict[str, float]) -> bool:
+    """Is ``option`` right given arrival times (s, any common origin) of the question's vehicles?"""
+    names = question_vehicles(question)
+    if len(names) == 2 and _TWO_RE.match(question):
+        a, b = (times[x] for x in names)
+        if option == f"{names[0]} and {names[1]} arrive within 0.5 seconds":
+            return abs(a - b) <= TIE_S + 1e-6
+        for first, other in ((names[0], names[1]), (names[1], names[0])):
+            if option == f"{first} arrives earlier":
+                return times[first] < times[other] - TIE_S - 1e-6
+        raise ValueError(f"option {option!r} does not belong to question {question[:60]!r}")
+    order = [int(x) - 1 for x in option.split(" >= ")]
+    if sorted(order) != list(range(len(names))):
+        raise ValueError(f"option {option!r} is not an order of events 1..{len(names)}")
+    return _order_ok(order, [times[x] for x in names])
+
+
+def mcq_correct(question: str, options, times: dict[str, float]) -> tuple[int, ...]:
+    """Indices of the options that hold (the one definition of the right answer)."""
+    return tuple(k for k, o in enumerate(options) if option_holds(question, o, times))
+
+
+def arrival_mcq(names: list[str], ages: dict[str, float], rng: np.random.Generator) -> MCQ:
+    """The arrival-order question of App. D.1 over ``names`` (ego first), answered from the ages (s)
+    of the memory entries that say "<name> arrives" (so the answer follows from the prompt)."""
+    times = {x: -ages[x] for x in names}
+    if len(names) == 2:
+        o = names[1]
+        opts = [f"{EGO} arrives earlier", f"{o} arrives earlier", f"{EGO} and {o} arrive within 0.5 seconds"]
+        options = tuple(opts[i] for i in rng.permutation(3))
+        question = TWO_CAR_Q.format(o=o)
+        d = times[EGO] - times[o]
+        rel = "=" if abs(d) <= TIE_S + 1e-6 else (">" if d < 0 else "<")
+        why = f"{format_age(ages[EGO])} {EGO} arrives; {format_age(ages[o])} {o} arrives; so {EGO} {rel} {o}."
+    else:
+        ev_order = rng.permutation(len(names))  # numbering of the events in the question
+        num = {names[int(v)]: k + 1 for k, v in enumerate(ev_order)}
+        question = MULTI_Q + " ".join(f"{k + 1}. {names[int(v)]} arrives" for k, v in enumerate(ev_order))
+        tl = [times[x] for x in names]
+        perms = list(itertools.permutations(range(len(names))))
+        good = [p for p in perms if _order_ok(p, tl)]
+        bad = [p for p in perms if not _order_ok(p, tl)]
+        if len(perms) <= 6:
+            chosen = perms
+        else:  # 4+ vehicles: six options, one or two of them correct when possible
+            n_g = min(len(good), max(1, 6 - len(bad)), 2) if len(bad) >= 4 else 6 - len(bad)
+            g = [good[i] for i in rng.choice(len(good), n_g, replace=False)]
+            b = [bad[i] for i in rng.choice(len(bad), 6 - len(g), replace=False)]
+            chosen = g + b
+        chosen = [chosen[i] for i in rng.permutation(len(chosen))]
+        options = tuple(" >= ".join(str(num[names[v]]) for v in p) for p in chosen)
+        srt = sorted(names, key=lambda x: (times[x], num[x]))
+        rel = " ".join(f"{num[a]} {'=' if times[b] - times[a] <= TIE_S + 1e-6 else '>'}" for a, b in zip(srt, srt[1:]))
+        facts = "; ".join(f"{format_age(ages[x])} {x} arrives ({num[x]})" for x in srt)
+        why = f"{facts}; so {rel} {num[srt[-1]]}."
+    correct = mcq_correct(question, options, times)
+    letter = MCQ.letter(correct[0]) if correct else "?"
+    return MCQ(question, options, correct, why + f" Thus, the answer is {letter}.")
 
 
 def _cowait(ego: VehicleEvents, others: list[VehicleEvents]) -> float:

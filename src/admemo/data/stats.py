@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from admemo.schema.io import read_clip, read_clips
+from admemo.errors import AdmemoError
+from admemo.errors import MissingFileError
+from admemo.schema.io import SkipReport, read_clip, read_clips
 
 TIE_S = 0.5
 
@@ -21,9 +24,36 @@ def _order(a: float | None, b: float | None) -> str | None:
     return "simultaneous" if abs(a - b) <= TIE_S else ("earlier" if a < b else "later")
 
 
-def dataset_stats(data_dir: Path) -> dict:
+PAPER = {"share_2car": 9877 / 12394, "two_car_max_class": None, "first_arrival_within_8s": None,
+         "cowait_ge_5s": 0.0272, "cowait_gt_10s": 0.0, "memory_words_mean": None, "memory_tokens_mean": 14.827,
+         "ego_stop_order": {"earlier": 0.317, "later": 0.426, "simultaneous": 0.256},
+         "ego_go_order": {"earlier": 0.188, "later": 0.665, "simultaneous": 0.148}}
+"""App. D.1's figures (None: the paper gives no number; issue 10's target is in TARGETS)."""
+TARGETS = {"share_2car": "0.70-0.90", "two_car_max_class": "<= 0.45", "first_arrival_within_8s": ">= 0.90",
+           "cowait_ge_5s": "<= 0.10", "cowait_gt_10s": "0", "unseen_statement_share": "report"}
+"""Issue 10's acceptance ranges for the embedded world (on >= 300 clips)."""
+
+
+def two_car_class(clip) -> str | None:
+    """Correct class of a two-car question: 'ego earlier', 'other earlier', 'simultaneous' (else None)."""
+    q = clip.mcq
+    if clip.meta.get("n_paired", 1) != 1 or len(q.options) != 3:
+        return None
+    o = q.options[q.correct[0]]
+    return "simultaneous" if "within" in o else ("ego earlier" if o.startswith("ego ") else "other earlier")
+
+
+def dataset_stats(data_dir: Path, on_invalid: str = "raise", report=None) -> dict:
     clips = [c for split in ("sft", "rl", "test") if (data_dir / f"{split}.parquet").exists()
-             for c in read_clips(data_dir / f"{split}.parquet", columns_without_frames=True)]
+             for c in read_clips(data_dir / f"{split}.parquet", columns_without_frames=True, on_invalid=on_invalid,
+                                 report=report)]
+    if not clips:
+        raise MissingFileError(f"no sft/rl/test.parquet with clips in {data_dir}")
+    return clip_stats(clips)
+
+
+def clip_stats(clips) -> dict:
+    """The statistics of App. D.1 and issue 10 over curated clips (see PAPER / TARGETS)."""
     n_kf = np.array([len(c.keyframes) for c in clips])
     cowait = np.array([c.meta.get("cowait_s", np.nan) for c in clips])
     n_veh = Counter("2 cars" if len(c.mcq.options) == 3 and c.meta.get("n_paired", 1) == 1 else "3+ cars" for c in clips)
@@ -38,12 +68,61 @@ def dataset_stats(data_dir: Path) -> dict:
                     go[o] += 1
     toks = np.array([len(k.memory.split()) for c in clips for k in c.keyframes])
     frac = lambda cnt: {k: cnt[k] / max(1, sum(cnt.values())) for k in ("earlier", "later", "simultaneous")}  # noqa: E731
+    cls = Counter(x for c in clips if (x := two_car_class(c)) is not None)
+    n2 = max(1, sum(cls.values()))
+    first = np.array([c.meta.get("first_arrival_age_s", np.nan) for c in clips])
+    seen = [c for c in clips if "unseen_statements" in c.meta]
+    n_st = sum(c.meta.get("statements", 0) for c in seen)
     return {"clips": len(clips), "keyframes": int(n_kf.sum()), "keyframes_per_clip_mean": float(n_kf.mean()),
             "questions": dict(n_veh), "share_2car": n_veh["2 cars"] / max(1, len(clips)),
+            "two_car_classes": {k: cls[k] / n2 for k in ("ego earlier", "other earlier", "simultaneous")},
+            "two_car_max_class": max(cls.values(), default=0) / n2,
+            "first_arrival_age_s_median": float(np.nanmedian(first)) if np.isfinite(first).any() else float("nan"),
+            "first_arrival_within_8s": float(np.mean(first <= 8.0 + 1e-6)),
             "cowait_s_mean": float(np.nanmean(cowait)), "cowait_s_median": float(np.nanmedian(cowait)),
-            "cowait_ge_5s": float(np.mean(cowait >= 5)), "cowait_ge_10s": float(np.mean(cowait >= 10)),
+            "cowait_ge_5s": float(np.mean(cowait >= 5)), "cowait_gt_10s": float(np.mean(cowait > 10)),
+            "paired_excluded": int(sum(c.meta.get("n_paired_excluded", 0) for c in clips)),
+            "unseen_statements": int(sum(c.meta["unseen_statements"] for c in seen)) if seen else None,
+            "unseen_statement_share": sum(c.meta["unseen_statements"] for c in seen) / max(1, n_st) if seen else None,
             "ego_stop_order": frac(stop), "ego_go_order": frac(go), "memory_words_mean": float(toks.mean()),
             "_n_kf": n_kf.tolist(), "_cowait": cowait.tolist()}
+
+
+def simulated_clips(n: int, seed: int = 0, world=None, rig=None):
+    """The first ``n`` clips the builder would accept (same scenario seeds and curation), tracks and
+    labels only: no frames are rendered, so statistics of 300 clips take ~10 s on one core.
+
+    Returns (clips, skip counts by reason, scenarios tried). ``rig``: pass the builder's camera rig
+    (sim.camera.default_rig) for the same visibility check; None skips it.
+    """
+    from admemo.curation.allway import CurationSkip, curate_allway
+    from admemo.data.allway import scenario_seed
+    from admemo.sim.world import scenario_to_clip, simulate
+
+    clips, skipped, i = [], Counter(), 0
+    while len(clips) < n:
+        cid = f"aws-{seed}-{i:06d}"
+        try:
+            clips.append(curate_allway(scenario_to_clip(simulate(scenario_seed(seed, i), world), cid), seed, rig))
+        except CurationSkip as e:
+            skipped[e.reason] += 1
+        except RuntimeError:  # the simulator's "did not finish" (the builder counts it as sim_failed)
+            skipped["sim_failed"] += 1
+        i += 1
+        if i > 20 * n + 100:
+            raise RuntimeError(f"accepted only {len(clips)} of {n} clips in {i} scenarios: {dict(skipped)}")
+    return clips, dict(skipped), i
+
+
+def paper_table(s: dict) -> str:
+    """Lines 'statistic  here  paper  target' for the keys of PAPER / TARGETS."""
+    lines = [f"{'statistic':28s} {'here':>22s} {'paper':>22s} {'target (issue 10)':>18s}"]
+    fmt = lambda v: "-" if v is None else (", ".join(f"{k[:5]} {x:.3f}" for k, x in v.items()) if isinstance(v, dict)  # noqa: E731
+                                           else f"{v:.3f}" if isinstance(v, float) else str(v))
+    for k in dict.fromkeys(list(PAPER) + list(TARGETS)):
+        here = s.get(k)  # memory_tokens_mean needs the tiny tokenizer: benchmarks/world_stats.py prints it
+        lines.append(f"{k:28s} {fmt(here):>22s} {fmt(PAPER.get(k)):>22s} {TARGETS.get(k, ''):>18s}")
+    return "\n".join(lines)
 
 
 @dataclass
@@ -51,14 +130,21 @@ class StatsCmd:
     """Print and plot the paper's dataset statistics (App. D.1) of a built dataset."""
 
     data: tyro.conf.Positional[Path]
+    """Dataset directory (sft/rl/test.parquet); stats.json and two PNGs are written into it."""
     seed: int = 0
+    """Unused (kept for a uniform command line)."""
+    skip_invalid: bool = False
+    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
 
     def run(self) -> dict:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        s = dataset_stats(self.data)
+        if not self.data.is_dir():
+            raise AdmemoError(f"{self.data}: no such dataset directory")
+        report = SkipReport()
+        s = dataset_stats(self.data, "skip" if self.skip_invalid else "raise", report)
         fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
         ax[0].hist(s["_n_kf"], bins=30, color="tab:blue")
         ax[0].set(title="Number of keyframes", xlabel="keyframes per clip", ylabel="clips")
@@ -81,6 +167,9 @@ class StatsCmd:
         pub = {k: v for k, v in s.items() if not k.startswith("_")}
         (self.data / "stats.json").write_text(json.dumps(pub, indent=2))
         print(json.dumps(pub, indent=2))
+        print(paper_table(pub))
+        if report.count:
+            logging.getLogger(__name__).warning("data stats: %s", report.summary())
         return pub
 
 
@@ -89,11 +178,15 @@ class ShowCmd:
     """Picture of one clip: camera frames at a few keyframes, bird's-eye view, memory timeline."""
 
     data: tyro.conf.Positional[Path]
+    """Dataset directory."""
     clip_id: tyro.conf.Positional[str]
+    """Clip id (see the clip_id column of the split files)."""
     out: Path | None = None
+    """Output PNG (default: DATA/show_<clip_id>.png)."""
     split: str | None = None
     """Split file to look in (default: search sft, rl, test)."""
     seed: int = 0
+    """Unused (kept for a uniform command line)."""
 
     def run(self) -> Path:
         from admemo.viz.clip_figure import clip_figure
@@ -106,7 +199,7 @@ class ShowCmd:
             except (KeyError, FileNotFoundError):
                 continue
         else:
-            raise SystemExit(f"no clip {self.clip_id!r} in {self.data} ({', '.join(splits)})")
+            raise AdmemoError(f"no clip {self.clip_id!r} in {self.data} ({', '.join(f'{sp}.parquet' for sp in splits)})")
         out = self.out or self.data / f"show_{self.clip_id}.png"
         clip_figure(clip, out)
         print(f"wrote {out}")

@@ -4,7 +4,8 @@ Stages (each writes a ``done`` marker; a killed run started again skips finished
 data -> SFT (none, cot, ours) -> eval of the SFT rows and the reference-memory rows -> Da Capo on
 each SFT model and the ablations on AD-Memo (capo, capo_const, grpo_traj) -> eval -> tables
 (Table 1 and 2 analogues with bootstrap 95% CIs over clips), decode-rate table, RL curves, the
-memory-horizon ablation (App. E) and a qualitative figure.
+memory-horizon ablation (App. E) and a qualitative figure. The call's config is saved as typed JSON in
+``OUT/reproduce_config.json`` (``admemo reproduce --config OUT/reproduce_config.json`` runs it again).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +23,9 @@ from typing import Literal
 import numpy as np
 import torch
 
+from admemo.cli.configfile import save_config
 from admemo.data.allway import BuildConfig, build
+from admemo.defaults import WINDOW
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.metrics.table import markdown_table
 from admemo.training.common import write_json
@@ -33,13 +37,23 @@ TINY_MODEL = dict(hidden_size=96, num_layers=3, num_heads=4, intermediate_size=2
 
 @dataclass
 class Preset:
+    """What one reproduction runs: data size, SFT / RL / eval overrides (field names of SFTConfig, RLConfig,
+    EvalConfig on top of their tiny or paper presets), the memory horizons of the App. E ablation."""
+
     clips: int
+    """Accepted clips built (60/20/20 SFT/RL/test)."""
     sft: dict
+    """SFTConfig overrides."""
     rl: dict
+    """RLConfig overrides."""
     eval: dict
+    """EvalConfig overrides."""
     horizons: tuple[int, ...]
+    """Memory horizons T of the ablation."""
     horizon_clips: int
+    """Test clips per ablation point."""
     window: int
+    """Memory horizon T of training and of the main evaluation."""
 
 
 PRESETS = {
@@ -48,7 +62,7 @@ PRESETS = {
                     horizons=(2, 8, 30), horizon_clips=4, window=30),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
-                   horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=50),
+                   horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=WINDOW),
 }
 
 SFT_ROWS = (("No mem. (SFT only)", "none", "none", "memory"), ("CoT mem. (SFT only)", "cot", "cot", "memory"),
@@ -66,14 +80,33 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "full"] = "quick"
+    """Scale of the run (values listed above): quick (CPU, about 12 min on 2 cores) or full (GPU)."""
     out: Path = Path("runs/reproduce")
+    """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
     seed: int = 0
+    """Seed of the data build, training and evaluation."""
     workers: int = 2
     """Processes for the data build."""
     lanes: int = 2
     """Stages run in this many processes (1 thread each) in parallel; 1 = sequential."""
     overrides: dict = field(default_factory=dict)
     """Preset field overrides (for the reduced CI test)."""
+    skip_invalid: bool = False
+    """Skip invalid clips in training and evaluation (counted, reasons listed) instead of refusing the file."""
+
+    def __post_init__(self):
+        from admemo.cli import checks
+        from admemo.errors import AdmemoError
+        checks.at_least(self, 1, "workers", "lanes")
+        unknown = sorted(set(self.overrides) - {f.name for f in dataclasses.fields(Preset)})
+        if unknown:
+            raise AdmemoError(f"--overrides: unknown preset fields {unknown} (known: {[f.name for f in dataclasses.fields(Preset)]})")
+
+    @staticmethod
+    def help_epilog() -> str:
+        """The presets' values, for ``admemo reproduce --help``."""
+        return "Presets (--preset NAME):\n" + "\n".join(
+            f"  {name}: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()) for name, p in PRESETS.items())
 
     def run(self) -> dict:
         return reproduce(self)
@@ -94,26 +127,60 @@ def _stage(out: Path, name: str, fn, times: dict):
     print(f"[reproduce] {name}: {times[name]:.1f} s", flush=True)
 
 
+class _OtherLaneFailed(Exception):
+    """The other lane wrote stages/FAILED: stop waiting for its stages."""
+
+
 def _run_lane(out: Path, names: list[str], stages: dict, threads: int) -> None:
-    """Run stages in order, waiting for dependencies finished by the other lane (their markers)."""
+    """Run stages in order, waiting for dependencies finished by the other lane (their markers).
+
+    A failing stage writes ``stages/FAILED`` (JSON: stage, one-line error, whether it is a user error)."""
+    from admemo.errors import AdmemoError
     torch.set_num_threads(threads)
     for name in names:
         deps, fn = stages[name]
         while not all((out / "stages" / f"{d}.done").exists() for d in deps):
             if (out / "stages" / "FAILED").exists():
-                raise RuntimeError("the other lane failed")
+                raise _OtherLaneFailed()
             time.sleep(0.5)
         try:
             _stage(out, name, fn, {})
-        except BaseException:
-            (out / "stages" / "FAILED").write_text(name)
+        except BaseException as e:
+            msg = " ".join(str(e).split()) or type(e).__name__
+            (out / "stages" / "FAILED").write_text(json.dumps(
+                {"stage": name, "error": msg if isinstance(e, AdmemoError) else f"{type(e).__name__}: {msg}",
+                 "user_error": isinstance(e, AdmemoError)}))
             raise
+
+
+def _lane_process(out: Path, names: list[str], stages: dict, threads: int) -> None:
+    """A lane in its own process: bad input (AdmemoError) and the other lane's failure end it without a
+    traceback (the parent reports them from stages/FAILED); a bug keeps its traceback."""
+    from admemo.errors import AdmemoError
+    try:
+        _run_lane(out, names, stages, threads)
+    except _OtherLaneFailed:
+        sys.exit(3)
+    except AdmemoError:
+        sys.exit(2)
+
+
+def _lane_failure(out: Path) -> Exception:
+    from admemo.errors import AdmemoError
+    f = out / "stages" / "FAILED"
+    try:
+        d = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return RuntimeError("reproduce: a lane failed without recording why (see above); rerun to resume")
+    text = f"reproduce: stage {d.get('stage')!r} failed: {d.get('error')}; rerun to resume (finished stages are kept)"
+    return AdmemoError(text) if d.get("user_error") else RuntimeError(text + " (its traceback is above)")
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:
     p = dataclasses.replace(PRESETS[cfg.preset], **cfg.overrides)
     out, data = cfg.out, cfg.out / "data"
     (out / "stages").mkdir(parents=True, exist_ok=True)
+    save_config(out / "reproduce_config.json", cfg, command="reproduce")  # `admemo reproduce --config` reruns it
     (out / "stages" / "FAILED").unlink(missing_ok=True)
     t_start = time.perf_counter()
     times: dict[str, float] = {}
@@ -128,11 +195,12 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         horizon = kw.pop("horizon", p.window)
         stages[f"eval_{tag}"] = (deps, lambda: evaluate(EvalConfig(
             model=model_dir, data=data, out=o, memory_mode=mode, reference_kind=ref_kind, horizon=horizon, seed=cfg.seed,
-            name=tag, **{**p.eval, **kw})))
+            name=tag, skip_invalid=cfg.skip_invalid, **{**p.eval, **kw})))
 
     for mode in ("none", "cot", "ours"):
         stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(data=data, out=out / f"sft_{mode}", memory_mode=mode,
-                                                                       seed=cfg.seed, window=p.window, **p.sft)))
+                                                                       seed=cfg.seed, window=p.window,
+                                                                       skip_invalid=cfg.skip_invalid, **p.sft)))
     for name, trained, mode, ref_kind in SFT_ROWS:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     rl_runs = {}
@@ -141,7 +209,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         rl_runs[tag] = out / tag
         stages[tag] = ([f"sft_{mode}"], lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
             init=out / f"sft_{mode}" / "model", data=data, out=out / tag, memory_mode=mode, variant=variant,
-            seed=cfg.seed, window=p.window, **p.rl)))
+            seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
         ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
         for T in p.horizons:
@@ -154,14 +222,13 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     order = lane_a + lane_b
     if cfg.lanes > 1:  # two processes, one thread each: small models use 2 cores better this way
         ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=_run_lane, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
+        procs = [ctx.Process(target=_lane_process, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
         for pr in procs:
             pr.start()
         for pr in procs:
             pr.join()
         if any(pr.exitcode != 0 for pr in procs):
-            failed = (out / "stages" / "FAILED").read_text() if (out / "stages" / "FAILED").exists() else "?"
-            raise RuntimeError(f"reproduce: stage {failed!r} failed (see its traceback above); rerun to resume")
+            raise _lane_failure(out)
     else:
         _run_lane(out, order, stages, torch.get_num_threads())
     for n in ["data"] + order:
@@ -197,50 +264,32 @@ def reproduce(cfg: ReproduceConfig) -> dict:
 
 
 def _figures(out: Path, rl_runs: dict, hz: dict, horizons, data: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from admemo.viz.curves import plot_runs
+    from admemo.viz.curves import plot_memory_horizon, plot_runs
     plot_runs(rl_runs, out / "rl_curves.png")
-    keys = ["min_ade", "avg_ade", "go_sr", "mcq_acc"]
-    fig, axes = plt.subplots(1, len(keys), figsize=(12, 2.8))
-    for mode, rows in hz.items():
-        for ax, k in zip(axes, keys):
-            ax.plot(horizons, [r.get(k, np.nan) for r in rows], marker="o", label="AD-Memo" if mode == "ours" else "CoT-as-memory")
-    for ax, k in zip(axes, keys):
-        ax.set(title=k, xlabel="memory horizon T (keyframes)")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "memory_horizon.png", dpi=110)
-    plt.close(fig)
+    plot_memory_horizon(hz, horizons, out / "memory_horizon.png")
     _qualitative(out, data)
 
 
 def _qualitative(out: Path, data: Path) -> None:
     """Frames at a co-wait moment, memory timeline, and ML trajectories of the three RL models vs GT."""
+    import logging
+
     from admemo.metrics.predictions import load_predictions
     from admemo.schema.io import read_clips
-    from admemo.viz.clip_figure import clip_figure
+    from admemo.viz.clip_figure import most_likely_trajectories, qualitative_figure
 
     clips = list(read_clips(data / "test.parquet"))
     preds = {name: load_predictions(out / "eval" / tag / "predictions_all_keyframes.npz")
              for name, tag in (("no memory", "rl_none_dacapo"), ("CoT as memory", "rl_cot_dacapo"), ("AD-Memo", "rl_ours_dacapo"))}
-    # the clip with the longest co-wait, at the keyframe in the middle of the ego's wait
+    # the clip with the longest co-wait; the keyframe is chosen by qualitative_figure (where the rows differ)
     ci = int(np.argmax([c.meta.get("cowait_s", 0) for c in clips]))
     clip = clips[ci]
-    arr, go = clip.meta.get("arrivals", {}).get("ego"), clip.meta.get("goes", {}).get("ego")
-    t_kf = np.array([clip.ego.t_s[k.index] for k in clip.keyframes])
-    mid = 0.5 * (arr + go) if arr is not None and go is not None else t_kf[len(t_kf) // 2]
-    k_local = int(np.argmin(np.abs(t_kf - mid)))
-    first = next(iter(preds.values()))
-    rows = np.flatnonzero(first["clip_index"] == ci)
-    if len(rows) <= k_local:
-        return
-    row = rows[k_local]
-    trajs = {}
+    per_row = {}
     for name, d in preds.items():
-        lp = np.where(d["pred_valid"][row], d["logp"][row], -np.inf)
-        if np.isfinite(lp).any():
-            trajs[name] = d["pred_xy"][row, int(np.argmax(lp))]  # the most likely rollout
-    clip_figure(clip, out / "qualitative.png", trajectories_at=trajs, at_keyframe=k_local)
+        rows = np.flatnonzero(d["clip_index"] == ci)
+        if len(rows) != len(clip.keyframes):
+            logging.getLogger(__name__).warning(f"qualitative figure skipped: {name} has {len(rows)} keyframes of clip "
+                                                f"{clip.clip_id!r}, the clip has {len(clip.keyframes)}")
+            return
+        per_row[name] = most_likely_trajectories(d, rows)  # (n_keyframes, 64, 2)
+    qualitative_figure(clip, per_row, out / "qualitative.png")

@@ -5,11 +5,14 @@ eligible (keyframe, rollout) pairs (or over keyframes for the min/ML metrics). A
 ``sum / count`` over all keyframes, so chunked evaluation, bootstrap resampling and the RL reward
 share one implementation. A metric with no eligible sample is NaN, never 0.
 
-Choices (DESIGN.md): speeds by finite differences with the origin before waypoint 1; a stop is
-a maximal run of speed < ``v_stop`` lasting >= ``min_stop_s``; stop metrics use keyframes whose
-ground-truth stop starts after t0; a predicted stop that lasts to the horizon has no departure
-(Go SR fails when the ground truth departs). Corner distance uses a fixed ego box centred on the
-waypoint.
+Choices (docs/design.md): speeds by finite differences with the origin before waypoint 1
+(:func:`admemo.geometry.speeds_from_waypoints`); a stop is App. B.1's, ``geometry.METRICS``: a
+maximal run of speed < 0.5 m/s lasting >= 0.2 s (:mod:`admemo.geometry.stops`); stop metrics use
+keyframes whose ground-truth stop starts after t0; a predicted stop that lasts to the horizon has no
+departure (Go SR fails when the ground truth departs). Corner distance uses a fixed ego box centred
+on the waypoint (corners from :mod:`admemo.geometry.boxes`). Most-likely ADE/FDE: the argmax of the
+response log-probability over the rollouts that decoded *and* have a finite log-probability; a
+keyframe counts when at least one such candidate remains.
 """
 
 from __future__ import annotations
@@ -21,18 +24,17 @@ from typing import Callable
 
 import numpy as np
 
-from admemo.metrics.stops import first_stop
-from admemo.trajectory.frames import heading_vectors, speeds_from_waypoints
+from admemo.geometry import METRICS as APP_B1_STOP
+from admemo.geometry import StopRule, box_corner_offsets, first_stop, speeds_from_waypoints
+from admemo.trajectory.frames import heading_vectors
 
 
 @dataclass(frozen=True)
 class MetricsConfig:
     """Thresholds of App. B.1 (defaults as the paper)."""
 
-    v_stop_mps: float = 0.5
-    """Speed below which the vehicle counts as stopped."""
-    min_stop_s: float = 0.2
-    """Minimum stop duration."""
+    stop_rule: StopRule = APP_B1_STOP
+    """What a stop is: speed < 0.5 m/s (strict) lasting >= 0.2 s (App. B.1)."""
     eps_stop_s: float = 0.7
     """Stop SR window: t_gt - 2 eps <= t_pred <= t_gt + eps."""
     eps_early_s: float = 0.7
@@ -89,11 +91,16 @@ def _best(values: np.ndarray, valid: np.ndarray):
 
 
 def _most_likely(b: Batch, values: np.ndarray):
+    """Value of the rollout with the highest log-probability among valid rollouts with a finite one.
+
+    A NaN / infinite log-probability takes that rollout out of the argmax only; the keyframe counts
+    while any candidate remains (count 1), else it is skipped (count 0)."""
     if b.logp is None:
         return np.zeros(len(values)), np.zeros(len(values))
-    lp = np.where(b.valid, b.logp, -np.inf)
+    cand = b.valid & np.isfinite(b.logp)
+    lp = np.where(cand, b.logp, -np.inf)
     i = lp.argmax(1)
-    ok = b.valid.any(1) & np.isfinite(lp.max(1))
+    ok = cand.any(1)
     return np.where(ok, values[np.arange(len(values)), i], 0.0), ok.astype(float)
 
 
@@ -110,18 +117,6 @@ register_metric("avg_fde")(lambda b: _masked_pair_mean(b.dist[..., -1], b.valid)
 register_metric("ml_fde")(lambda b: _most_likely(b, b.dist[..., -1]))
 
 
-def box_corners(xy: np.ndarray, yaw: np.ndarray, lwh: tuple[float, float, float]) -> np.ndarray:
-    """8 corners (..., 8, 3) of a box centred at xy (..., 2) with heading yaw (...), bottom at z=0."""
-    l, w, h = lwh
-    off = np.array([[sx * l / 2, sy * w / 2] for sx in (1, -1) for sy in (1, -1)])  # (4, 2)
-    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    x = xy[..., None, 0] + c * off[:, 0] - s * off[:, 1]
-    y = xy[..., None, 1] + s * off[:, 0] + c * off[:, 1]
-    xy4 = np.stack([x, y], -1)
-    z0, z1 = np.zeros(xy4.shape[:-1] + (1,)), np.full(xy4.shape[:-1] + (1,), h)
-    return np.concatenate([np.concatenate([xy4, z0], -1), np.concatenate([xy4, z1], -1)], -2)
-
-
 @register_metric("corner")
 def _corner(b: Batch):
     pc, ps = heading_vectors(b.pred) if b.pred_yaw is None else (np.cos(b.pred_yaw), np.sin(b.pred_yaw))
@@ -133,13 +128,15 @@ def _corner(b: Batch):
     l, w, _ = b.cfg.box_lwh_m
     all_valid = bool(b.valid.all())
     total = 0.0
-    for ox in (l / 2, -l / 2):
-        ux, uy = dx + dc * ox, dy + ds * ox
-        for oy in (w / 2, -w / 2):
-            d2 = np.square(ux - ds * oy) + np.square(uy + dc * oy)
-            if not all_valid:
-                d2 = np.where(b.valid[:, :, None], d2, np.inf)
-            total = total + np.sqrt(d2.min(1))  # min over K per corner and timestep
+    along = {}  # the x offset part, shared by the two corners on one end of the box
+    for ox, oy in box_corner_offsets(l, w):
+        if ox not in along:
+            along[ox] = (dx + dc * ox, dy + ds * ox)
+        ux, uy = along[ox]
+        d2 = np.square(ux - ds * oy) + np.square(uy + dc * oy)
+        if not all_valid:
+            d2 = np.where(b.valid[:, :, None], d2, np.inf)
+        total = total + np.sqrt(d2.min(1))  # min over K per corner and timestep
     ok = b.valid.any(1)
     return np.where(ok, np.where(ok[:, None], total, 0.0).mean(1) / 4, 0.0), ok.astype(float)
 
@@ -148,8 +145,8 @@ def _stop_state(b: Batch):
     def compute():
         n, k, m, _ = b.pred.shape
         cfg = b.cfg
-        ps = first_stop(speeds_from_waypoints(b.pred, b.dt).reshape(n * k, m), cfg.v_stop_mps, cfg.min_stop_s, b.dt)
-        gs = first_stop(speeds_from_waypoints(b.gt, b.dt), cfg.v_stop_mps, cfg.min_stop_s, b.dt)
+        ps = first_stop(speeds_from_waypoints(b.pred, b.dt).reshape(n * k, m), cfg.stop_rule, b.dt)
+        gs = first_stop(speeds_from_waypoints(b.gt, b.dt), cfg.stop_rule, b.dt)
         eligible = gs.found & (gs.start >= 1)  # ground-truth stop starts after t0
         pair = eligible[:, None] & b.valid
         return ps, gs, pair
@@ -281,7 +278,8 @@ def compute_metrics(pred_xy, gt_xy, logp=None, pred_yaw=None, gt_yaw=None, dt: f
     """All trajectory metrics of App. B.1.
 
     pred_xy: (N, K, M, 2) predicted waypoints, ego frame, m. gt_xy: (N, M, 2).
-    logp: (N, K) total response log-probabilities (for ml_*; NaN metrics without it).
+    logp: (N, K) total response log-probabilities (for ml_*; NaN metrics without it). A NaN or
+    infinite entry removes only that rollout from the ml_* argmax.
     pred_yaw (N, K, M) / gt_yaw (N, M): headings for the corner distance (from positions if None).
     pred_valid: (N, K) rollouts that decoded; others are excluded (a keyframe with none is skipped).
     Returns min_ade avg_ade ml_ade min_fde avg_fde ml_fde corner stop_sr go_sr roll d_pos d_dur.

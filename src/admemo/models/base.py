@@ -9,10 +9,13 @@ distribution (logits / temperature) for sampled tokens; ``score`` recomputes the
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+
+from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 
 
 @dataclass
@@ -34,11 +37,24 @@ class Sample:
 
 
 class Policy(ABC, torch.nn.Module):
-    """A VLA that can sample responses and score given responses."""
+    """A VLA that can sample responses and score given responses.
+
+    ``backend`` names the class in ``admemo.models.registry`` (recorded in a saved directory's
+    ``admemo_model.json``). Set by SFT / RL before saving and read back on load
+    (``registry.stamp_model`` / ``attach_meta``): ``agent_spec``, the
+    :class:`~admemo.agent.spec.AgentSpec` the model was trained with (None for a base model);
+    ``frame_sizes``, {camera: [H, W]} pixels of its training frames; ``train_history``, one
+    ``{"stage", "run", "config"}`` per training run (typed JSON), shown in the model card.
+    """
+
+    backend: str = ""
+    agent_spec = None
+    frame_sizes: dict | None = None
+    train_history: list | None = None
 
     @abstractmethod
-    def generate(self, prompts: list[PromptInput], temperature: float = 0.6, top_p: float = 0.98,
-                 max_new_tokens: int = 64, stop_text: tuple[str, ...] = (), generator: torch.Generator | None = None
+    def generate(self, prompts: list[PromptInput], temperature: float = TEMPERATURE, top_p: float = TOP_P,
+                 max_new_tokens: int = MAX_NEW_TOKENS, stop_text: tuple[str, ...] = (), generator: torch.Generator | None = None
                  ) -> list[Sample]: ...
 
     @abstractmethod
@@ -58,6 +74,20 @@ class Policy(ABC, torch.nn.Module):
 
     @abstractmethod
     def save_pretrained(self, path) -> None: ...
+
+
+@contextmanager
+def quiet_progress_bars():
+    """``transformers``' per-file progress bars off while loading / saving (one bar per model load in an
+    eval would bury the job's own progress); restored afterwards."""
+    from transformers.utils import logging as hf_logging
+    was = hf_logging.is_progress_bar_enabled()
+    hf_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if was:
+            hf_logging.enable_progress_bar()
 
 
 def sample_top_p(logits: torch.Tensor, temperature: float, top_p: float, generator: torch.Generator | None):

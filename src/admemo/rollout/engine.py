@@ -15,7 +15,9 @@ import numpy as np
 import torch
 
 from admemo.agent.grammar import TRAJ_END, TRAJ_START, parse_answer, parse_driving
+from admemo.agent.memory import prompt_memory, written_entry
 from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, current_speed, driving_prompt, vqa_prompt
+from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.metrics.core import ade_per_rollout
 from admemo.models.base import Policy, PromptInput
 from admemo.schema.clip import Clip
@@ -37,6 +39,7 @@ class StepRecord:
     traj_xy: np.ndarray | None = None  # (64, 2) decoded trajectory, ego frame
     reward: float = 0.0
     answer: int = -1  # chosen option (VQA), -1 unparsed
+    memory: str | None = None  # the memory block this driving step wrote (any memory mode), None if it did not decode
 
 
 @dataclass
@@ -89,8 +92,8 @@ def block_labels(markers: tuple[int, int], ids: list[int], mode: str) -> list[in
     return out
 
 
-def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, temperature: float = 0.6,
-                 top_p: float = 0.98, generator: torch.Generator | None = None, max_new_tokens: int = 64,
+def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, temperature: float = TEMPERATURE,
+                 top_p: float = TOP_P, generator: torch.Generator | None = None, max_new_tokens: int = MAX_NEW_TOKENS,
                  vqa: bool = True) -> RolloutResult:
     res = RolloutResult(clips, k)
     frames = [ClipFrames(c) for c in clips]
@@ -100,20 +103,21 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
     markers = traj_marker_ids(policy)
     for j in range(n_max):
         jobs = [(c, i) for c, clip in enumerate(clips) if j < len(clip.keyframes) for i in range(k)]
-        prompts = [driving_prompt(spec, clips[c], frames[c], j, _entries(spec, clips[c], memory[c][i], j))
+        prompts = [driving_prompt(spec, clips[c], frames[c], j, prompt_memory(spec, clips[c], j, memory[c][i]))
                    for c, i in jobs]
         outs = policy.generate(prompts, temperature, top_p, max_new_tokens, STOP["driving"], generator)
         for (c, i), p, o in zip(jobs, prompts, outs):
             clip = clips[c]
             parsed = parse_driving(o.text, A.n_tokens, A.n_bins)
             traj = A.decode(np.array(parsed.traj_ids), current_speed(spec, clip, j)) if parsed.traj_ids else None
-            rec = StepRecord(c, i, j, p, o.ids, o.logps, block_labels(markers, o.ids, "driving"), parsed.status, traj)
+            rec = StepRecord(c, i, j, p, o.ids, o.logps, block_labels(markers, o.ids, "driving"), parsed.status, traj,
+                             memory=parsed.memory)
             rec.reward = driving_reward(traj, clip.keyframes[j].future_xy_m)
             res.records.append(rec)
-            memory[c][i].append(parsed.cot if spec.memory_mode == "cot" else parsed.memory)
+            memory[c][i].append(written_entry(spec, parsed.cot, parsed.memory))  # None: an empty slot
     if vqa:
         jobs = [(c, i) for c, clip in enumerate(clips) if clip.mcq is not None for i in range(k)]
-        prompts = [vqa_prompt(spec, clips[c], frames[c], _entries(spec, clips[c], memory[c][i], len(clips[c].keyframes)))
+        prompts = [vqa_prompt(spec, clips[c], frames[c], prompt_memory(spec, clips[c], len(clips[c].keyframes), memory[c][i]))
                    for c, i in jobs]
         outs = policy.generate(prompts, temperature, top_p, max_new_tokens, STOP["vqa"], generator) if jobs else []
         for (c, i), p, o in zip(jobs, prompts, outs):
@@ -124,15 +128,6 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
             rec.reward = float(ans in q.correct)
             res.records.append(rec)
     return res
-
-
-def _entries(spec: AgentSpec, clip: Clip, own: list, j: int) -> list:
-    """The memory a rollout sees at step j: its own (ours / cot), curated (reference) or none."""
-    if spec.memory_mode == "none":
-        return []
-    if spec.memory_mode == "reference":
-        return [kf.cot if spec.reference_kind == "cot" else kf.memory for kf in clip.keyframes[:j]]
-    return own[:j]
 
 
 def naive_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, **kw) -> RolloutResult:

@@ -9,7 +9,11 @@ Shapes: ``T`` timeline samples (10 Hz), ``A`` agents, ``F`` frames of one camera
 waypoints. Every array of poses has a validity mask; invalid samples are masked, never dropped.
 
 Validation (:meth:`Clip.validate`) raises :class:`ClipError`, whose message names the clip and the
-field, e.g. ``clip 'aws-000012': ego.xyz[37] is NaN``.
+field, e.g. ``clip 'aws-000012': ego.xyz_m[37] is NaN or infinite``; readers prefix the file.
+
+Camera frames are looked up by timestamp (:meth:`CameraFrames.indices_at_or_before`): the latest
+frame at or before the requested time, never a later one, and at most ``FRAME_TOL_S`` older. The
+camera rate need not be 10 Hz (e.g. 20 Hz or offset / jittered timestamps are fine).
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from admemo.errors import AdmemoError
 
 DT_S = 0.1
 """Timeline step (s): tracks are sampled at 10 Hz."""
@@ -28,14 +34,31 @@ HISTORY_STEPS = 16
 """History in samples (1.6 s: t0-1.5 s ... t0)."""
 FRAMES_PER_KEYFRAME = 4
 """Camera input per keyframe: frames at t0-0.3 s ... t0."""
+FRAME_TOL_S = 0.055
+"""How much older than the requested time a camera frame may be (s): a bit over half a 10 Hz step,
+so a 10 Hz camera offset by up to 0.05 s still covers every request, while a gap (a dropped
+frame) is an error rather than a silent stale frame."""
+FRAME_SLACK_S = 1e-6
+"""Float-rounding slack (s) for "at or before": a frame stamped t + 1e-6 s counts as at t."""
 
 
-class ClipError(ValueError):
-    """A clip that breaks the schema. The message names the clip and the field."""
+class ClipError(AdmemoError, ValueError):
+    """A clip that breaks the schema. The message names the clip and the field (readers add the file).
 
-    def __init__(self, clip_id: str, field_name: str, problem: str):
-        self.clip_id, self.field_name, self.problem = clip_id, field_name, problem
-        super().__init__(f"clip {clip_id!r}: {field_name} {problem}")
+    Attributes: ``clip_id``, ``field_name``, ``problem`` and ``path`` (the file, or None).
+    """
+
+    def __init__(self, clip_id: str, field_name: str, problem: str, path: str | None = None):
+        self.clip_id, self.field_name, self.problem, self.path = clip_id, field_name, problem, path
+        where = f"{path}: " if path else ""
+        super().__init__(f"{where}clip {clip_id!r}: {field_name} {problem}")
+
+    def __reduce__(self):  # picklable across worker processes despite the 4-argument constructor
+        return ClipError, (self.clip_id, self.field_name, self.problem, self.path)
+
+    def in_file(self, path) -> "ClipError":
+        """The same error with the file named (``<path>: clip '...': field problem``)."""
+        return ClipError(self.clip_id, self.field_name, self.problem, str(path))
 
 
 @dataclass(frozen=True)
@@ -82,9 +105,23 @@ class AgentTracks:
                            np.zeros((0, num_t), bool))
 
 
+CAMERA_MODELS = ("pinhole", "ftheta")
+"""Camera models: ``pinhole`` (the embedded world's renderer) and ``ftheta`` (PhysicalAI-AV fisheye)."""
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics (pixels) and the mount on the ego rig (m, rad; pitch > 0 looks down)."""
+    """Camera intrinsics (pixels) and the mount on the ego rig (m, rad; pitch > 0 looks down).
+
+    yaw_rad: yaw of the optical axis on the rig, rad (+ = left, 0 = forward; cross cameras).
+    model: ``"pinhole"`` (fx, fy, cx, cy) or ``"ftheta"`` (cx, cy and the polynomials; projection in
+    :mod:`admemo.geometry.ftheta`). For f-theta, fx = fy = the linear coefficient fw_poly[1] (px/rad,
+    the focal length near the axis), kept so pinhole-only code still gets a sensible scale.
+    fw_poly: forward polynomial theta (rad) -> pixel radius, coefficients of theta^0..theta^4 (f-theta only).
+    bw_poly: backward polynomial pixel radius -> theta (rad), coefficients of r^0..r^4 (f-theta only).
+    rig_quat_xyzw / rig_xyz_m: sensor-to-rig extrinsics (camera frame x right, y down, z forward),
+    ``p_rig = R(q) p_cam + t``; None for the embedded world, whose mount is ``mount_xyz_m``/pitch/yaw.
+    """
 
     width: int
     height: int
@@ -94,6 +131,12 @@ class CameraIntrinsics:
     cy: float
     mount_xyz_m: tuple[float, float, float] = (1.5, 0.0, 1.5)
     pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    model: str = "pinhole"
+    fw_poly: tuple[float, ...] = ()
+    bw_poly: tuple[float, ...] = ()
+    rig_quat_xyzw: tuple[float, float, float, float] | None = None
+    rig_xyz_m: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -104,6 +147,30 @@ class CameraFrames:
     t_s: np.ndarray
     images: tuple[bytes, ...]
     intrinsics: CameraIntrinsics
+
+    def indices_at_or_before(self, times_s, tol_s: float = FRAME_TOL_S, clip_id: str = "?") -> np.ndarray:
+        """For each requested time (s), the index of the latest frame stamped at or before it.
+
+        times_s: scalar or (N,) times, s. Returns (N,) int64 indices into ``t_s``/``images`` (shape
+        of ``times_s`` flattened). A frame counts as "at or before t" when its stamp is
+        <= t + FRAME_SLACK_S (float rounding); it must also be no older than ``tol_s``. Never returns
+        a frame later than t. Raises :class:`ClipError` (naming ``clip_id``, the camera and the
+        requested time) when no frame qualifies.
+        """
+        want = np.atleast_1d(np.asarray(times_s, dtype=np.float64)).ravel()
+        ts = np.asarray(self.t_s, dtype=np.float64)
+        # index of the last stamp <= t + slack (-1 when every stamp is later)
+        idx = np.searchsorted(ts, want + FRAME_SLACK_S, side="right") - 1
+        for k, (t, i) in enumerate(zip(want, idx)):
+            if i < 0:
+                raise ClipError(clip_id, f"cameras[{self.name!r}]",
+                                f"has no frame at or before t={t:.3f}s (first frame at "
+                                f"{ts[0]:.3f}s)" if len(ts) else f"has no frames (requested t={t:.3f}s)")
+            if t - ts[i] > tol_s:
+                raise ClipError(clip_id, f"cameras[{self.name!r}]",
+                                f"has no frame within {tol_s:.3f}s at or before t={t:.3f}s "
+                                f"(latest is at {ts[i]:.3f}s)")
+        return idx.astype(np.int64)
 
     def index_at(self, t_s: float, tol_s: float = 1e-3) -> int:
         """Index of the frame at time ``t_s`` (within ``tol_s``); KeyError if there is none."""

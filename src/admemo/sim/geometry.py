@@ -114,3 +114,15 @@ def paths_conflict(a: Path, b: Path, clearance_m: float = 2.5) -> bool:
     pa, pb = a.box_points()[::5], b.box_points()[::5]
     d = np.linalg.norm(pa[:, None] - pb[None], axis=-1)
     return bool(d.min() < clearance_m) if d.size else False
+
+
+def conflict_clear_s(a: Path, b: Path, clearance_m: float = 2.5) -> float | None:
+    """Arc length (m) on ``a`` past which ``a`` stays more than ``clearance_m`` away from ``b``'s path
+    inside the box (a vehicle on ``a`` whose rear has passed it no longer blocks ``b``); None when the
+    paths do not conflict."""
+    sel = (a.cum >= a.s_box_in) & (a.cum <= a.s_box_out)
+    pa, sa, pb = a.pts[sel][::5], a.cum[sel][::5], b.box_points()[::5]
+    if not len(pa) or not len(pb):
+        return None
+    close = np.linalg.norm(pa[:, None] - pb[None], axis=-1).min(1) < clearance_m
+    return float(sa[np.flatnonzero(close)[-1]]) if close.any() else None

@@ -1,4 +1,4 @@
-"""Camera renderer of the all-way-stop world: a pinhole front camera on the ego, numpy + PIL.
+"""Camera renderer of the all-way-stop world: pinhole rig cameras on the ego (sim.camera), numpy + PIL.
 
 The ground (asphalt, grass, centre lines, lane edges, stop lines) is ray-cast per pixel onto the
 z = 0 plane (the rays are precomputed per camera, so a frame is a handful of vectorised ops);
@@ -15,11 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
+from admemo.geometry.boxes import box_corners_3d
 from admemo.schema.clip import CameraIntrinsics
+from admemo.sim.camera import camera_pose, project, to_cam
 from admemo.sim.geometry import Intersection
 
-TINY = (128, 64)
-"""Frame size for the tiny model (width, height)."""
+TINY = (160, 80)
+"""Frame size for the tiny model (width, height), every rig camera."""
 VLM = (448, 256)
 """Frame size for a real VLM backbone."""
 
@@ -49,8 +51,10 @@ class Box:
 class CameraRenderer:
     """Renders frames (H, W, 3) uint8 for ego poses in a given intersection."""
 
-    def __init__(self, intr: CameraIntrinsics, inter: Intersection):
+    def __init__(self, intr: CameraIntrinsics, inter: Intersection, yaw_rad: float | None = None):
+        """``yaw_rad``: the camera's yaw on the rig (+ = left); default ``intr.yaw_rad``."""
         self.k, self.inter = intr, inter
+        self.yaw = float(intr.yaw_rad if yaw_rad is None else yaw_rad)
         u, v = np.meshgrid(np.arange(intr.width) + 0.5, np.arange(intr.height) + 0.5)
         x_r, y_d = (u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy  # right, down per unit forward
         cp, sp = np.cos(intr.pitch_rad), np.sin(intr.pitch_rad)
@@ -69,22 +73,14 @@ class CameraRenderer:
 
     # -- projection ---------------------------------------------------------------------------
     def _cam_pose(self, ego_xy, ego_yaw):
-        c, s = np.cos(ego_yaw), np.sin(ego_yaw)
-        mx, my, mz = self.k.mount_xyz_m
-        return np.array([ego_xy[0] + c * mx - s * my, ego_xy[1] + s * mx + c * my, mz]), c, s
+        return camera_pose(self.k, self.yaw, ego_xy, ego_yaw)
 
     def _to_cam(self, pts, cam, c, s):
         """World points (P, 3) -> camera (forward, right, down) coordinates (P, 3)."""
-        d = pts - cam
-        fwd, left = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
-        up = d[:, 2]
-        cp, sp = np.cos(self.k.pitch_rad), np.sin(self.k.pitch_rad)
-        f2, u2 = fwd * cp - up * sp, fwd * sp + up * cp
-        return np.stack([f2, -left, -u2], 1)
+        return to_cam(pts, cam, c, s, self.k.pitch_rad)
 
     def _project(self, cam_pts):
-        return np.stack([self.k.cx + self.k.fx * cam_pts[:, 1] / cam_pts[:, 0],
-                         self.k.cy + self.k.fy * cam_pts[:, 2] / cam_pts[:, 0]], 1)
+        return project(self.k, cam_pts)
 
     @staticmethod
     def _clip_near(poly, near=0.1):
@@ -127,13 +123,8 @@ class CameraRenderer:
 
     @staticmethod
     def _box_corners(b: Box) -> np.ndarray:
-        l, w, h = b.lwh
-        c, s = np.cos(b.yaw), np.sin(b.yaw)
-        xs = np.array([1, 1, -1, -1]) * l / 2
-        ys = np.array([1, -1, -1, 1]) * w / 2
-        x, y = b.xyz[0] + c * xs - s * ys, b.xyz[1] + s * xs + c * ys
-        z0 = b.xyz[2] - h / 2
-        return np.stack([np.r_[x, x], np.r_[y, y], np.r_[[z0] * 4, [z0 + h] * 4]], 1)  # (8, 3)
+        """(8, 3) corners of a cuboid (xyz = its centre): bottom FL, FR, RR, RL, then the top ones."""
+        return box_corners_3d(b.xyz[:2], b.yaw, b.lwh, b.xyz[2] - b.lwh[2] / 2)
 
     def _signs(self):
         if not hasattr(self, "_sign_cache"):
@@ -219,9 +210,9 @@ def vehicle_color(track_id: str) -> np.ndarray:
     return PALETTE[h % len(PALETTE)]
 
 
-def render_frames(clip, inter: Intersection, intr: CameraIntrinsics, indices) -> list[bytes]:
-    """PNG frames of the clip's front camera at timeline ``indices`` (from tracks only)."""
-    r = CameraRenderer(intr, inter)
+def render_frames(clip, inter: Intersection, intr: CameraIntrinsics, indices, yaw_rad: float | None = None) -> list[bytes]:
+    """PNG frames of one rig camera (yaw ``yaw_rad`` on the rig) at timeline ``indices`` (from tracks only)."""
+    r = CameraRenderer(intr, inter, yaw_rad)
     a = clip.agents
     colors = [vehicle_color(i) for i in a.ids]
     out = []
@@ -230,3 +221,23 @@ def render_frames(clip, inter: Intersection, intr: CameraIntrinsics, indices) ->
                  for j in range(a.num) if a.valid[j, k]]
         out.append(encode_png(r.render(clip.ego.xyz_m[k, :2], float(clip.ego.yaw_rad[k]), boxes)))
     return out
+
+
+def render_rig(clip, inter: Intersection, rig) -> tuple[tuple, dict[str, int]]:
+    """Frames of every rig camera (:class:`~admemo.sim.camera.CameraSpec`) for a curated clip.
+
+    Each camera gets its ``frames_per_keyframe`` latest 10 Hz frames at every keyframe and at the
+    VQA frame (4: every frame from the first keyframe's t0-0.3 s on). Returns (CameraFrames per
+    camera in rig order, {camera name: frames per keyframe}) for ``clip.meta["frames_per_camera"]``.
+    """
+    from admemo.schema.clip import CameraFrames
+
+    times = [kf.index for kf in clip.keyframes] + [clip.vqa_index]
+    cams, fpc = [], {}
+    for spec in rig:
+        n = spec.frames_per_keyframe
+        idx = sorted({k - j for k in times for j in range(n) if k - j >= 0})
+        intr = spec.intrinsics()
+        cams.append(CameraFrames(spec.name, clip.ego.t_s[idx], tuple(render_frames(clip, inter, intr, idx, spec.yaw_rad)), intr))
+        fpc[spec.name] = n
+    return tuple(cams), fpc

@@ -1,12 +1,19 @@
 """Procedural all-way-stop world: vehicles on lane paths with IDM longitudinal control.
 
 Every vehicle (the ego included: it is the expert whose future is the label) approaches its stop
-line, brakes to a full stop (the line is a virtual standing obstacle for the Intelligent Driver
-Model), dwells, waits for its turn and departs after a reaction delay. Right of way is
-first-come-first-served by the time a vehicle came to rest at its line; arrivals within
-``tie_s`` = 0.5 s are a tie, broken by yielding to the vehicle on the right; nobody is granted the
-box while another vehicle holds it (granted and not yet out of the box). Queues form behind a
-vehicle waiting at the line (IDM car following). Deterministic per seed (numpy Generator).
+line, brakes to a full stop (a constant-deceleration stop 0.3 m before the line), dwells, waits
+for its turn and departs after a reaction delay. Right of way is first-come-first-served by the
+time a vehicle came to rest at its line; arrivals within ``tie_s`` = 0.5 s are a tie, broken by
+yielding to the vehicle on the right; a vehicle is not granted while a granted vehicle on a
+conflicting path has not yet passed the conflict zone (its centre 1 m beyond the last point where
+the two paths come within 2.5 m). Queues form behind a vehicle waiting at the line (IDM car
+following). Deterministic per seed (numpy Generator).
+
+Scenario design (issue 10: the statistics of App. D.1): the ego and 1-3 *asked* vehicles whose
+arrivals are placed relative to the ego's (earlier / tie / later, balanced), plus background
+vehicles arriving after the ego has left; each arrival is placed exactly by simulating the vehicle
+alone first. The clip is cut 2.5-4 s before the first asked / ego arrival and ends 0.4-1.6 s after
+the ego departs (and >= 0.8 s after the last asked arrival). docs/allway.md has the numbers.
 
 Output: :class:`Scenario` with 10 Hz tracks of every vehicle; :func:`scenario_to_clip` turns
 it into a :class:`~admemo.schema.Clip` without labels (the curation adds them from tracks).
@@ -18,33 +25,54 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from admemo.geometry import CURATION
 from admemo.schema.clip import DT_S, FUTURE_STEPS, AgentTracks, Clip, EgoTrack
-from admemo.sim.geometry import MANEUVERS, Intersection, Path, paths_conflict
+from admemo.sim.geometry import MANEUVERS, Intersection, Path, conflict_clear_s
 
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Randomisation ranges of the generator (speeds m/s, accelerations m/s^2, times s)."""
+    """Randomisation ranges of the generator (speeds m/s, accelerations m/s^2, times s).
 
-    n_others_probs: tuple[float, ...] = (0.55, 0.25, 0.12, 0.08)
-    """Probabilities of 1, 2, 3, 4 other vehicles per clip."""
-    queue_prob: float = 0.15
+    A scenario has the ego, 1-3 *asked* vehicles (their arrival is placed relative to the ego's so
+    that they co-wait with it: the question is about them) and 0-2 *background* vehicles that
+    arrive after the ego has (most likely) left. Arrival times are placed exactly: each vehicle's
+    time from spawn to its stop at the line is simulated alone first (nothing interacts with a
+    vehicle before it reaches its line, except a leader in its lane).
+    """
+
+    n_asked_probs: tuple[float, ...] = (0.85, 0.11, 0.04)
+    """Probabilities of 1, 2, 3 asked vehicles (co-waiting with the ego)."""
+    relation_probs: tuple[float, float, float] = (0.36, 0.30, 0.34)
+    """Asked vehicle arrives clearly earlier / within ``tie_offset_s`` / clearly later than the ego."""
+    earlier_s: tuple[float, float] = (1.2, 2.4)
+    """How much earlier (s) than the ego an 'earlier' vehicle arrives."""
+    later_s: tuple[float, float] = (1.2, 2.0)
+    """How much later (s) a 'later' vehicle arrives (it must stop within 1 s of the ego's stop end)."""
+    tie_offset_s: float = 0.3
+    n_background_probs: tuple[float, ...] = (0.5, 0.35, 0.15)
+    """Probabilities of 0, 1, 2 background vehicles (on free approaches)."""
+    background_s: tuple[float, float] = (5.0, 9.0)
+    """Background vehicles arrive this long after the ego."""
+    queue_prob: float = 0.1
     """Chance that an extra vehicle queues behind another one (not in the ego's lane)."""
-    prestopped_prob: float = 0.15
-    """Chance that one vehicle already stands at its line when the clip starts."""
     cruise_mps: tuple[float, float] = (7.0, 12.0)
-    arrival_spread_s: float = 2.5
-    """Other vehicles reach their line within +-spread of the ego (co-waiting is common)."""
-    dwell_s: tuple[float, float] = (0.6, 2.5)
-    reaction_s: tuple[float, float] = (0.3, 1.0)
+    dwell_s: tuple[float, float] = (0.5, 1.5)
+    reaction_s: tuple[float, float] = (0.3, 0.8)
     comfort_decel: tuple[float, float] = (1.5, 2.8)
-    max_accel: tuple[float, float] = (1.5, 3.0)
+    max_accel: tuple[float, float] = (2.0, 3.0)
     tie_s: float = 0.5
-    end_after_ego_go_s: tuple[float, float] = (1.0, 4.0)
-    """The clip (its VQA frame) ends this long after the ego departs."""
-    lead_in_s: tuple[float, float] = (3.0, 5.0)
-    """The clip starts this long before the ego comes to rest."""
+    end_after_ego_go_s: tuple[float, float] = (0.4, 1.6)
+    """The clip (its VQA frame) ends this long after the ego departs ..."""
+    end_after_arrival_s: float = 0.8
+    """... and no earlier than this after the last asked vehicle's arrival (so it is in memory)."""
+    lead_in_s: tuple[float, float] = (2.5, 4.0)
+    """The clip starts this long before the first arrival of the ego or an asked vehicle."""
     max_sim_s: float = 90.0
+    cameras: tuple[str, ...] = ("camera_front_wide_120fov", "camera_cross_left_120fov", "camera_cross_right_120fov")
+    """Rig cameras to render (sim.camera.RIG; the first is clip.cameras[0])."""
+    side_frames: int = 1
+    """Frames per keyframe of the cameras other than the front one (1 = t0 only, 4 = every frame)."""
 
 
 @dataclass
@@ -65,8 +93,11 @@ class Vehicle:
     arrived_t: float | None = None  # came to rest at the line
     granted_t: float | None = None
     cleared: bool = False  # left the box
+    asked: bool = False  # placed to co-wait with the ego
+    stop_t: float | None = None  # first slowed to <= 0.3 m/s before its line (the curation's arrival)
     active: bool = False
     rows: list = field(default_factory=list)  # (t_index, arc length s m, speed m/s)
+    external: bool = False  # driven from outside (closed loop): _step leaves its s, v, arrived_t, cleared alone
 
 
 @dataclass(frozen=True)
@@ -85,6 +116,9 @@ class Scenario:
     arrived_s: tuple[float | None, ...]  # simulator truth, for tests only (the curation never reads it)
     granted_s: tuple[float | None, ...]
     end_index: int  # last index with frames (the VQA frame)
+    stop_s: tuple[float | None, ...] = ()  # first slowed to <= 0.3 m/s at the line (simulator truth, tests only)
+    asked: tuple[bool, ...] = ()  # placed to co-wait with the ego (the question is meant to be about them)
+    start_index: int = 0  # simulation step of t_s[0] (the burn-in cut off; closed loop replays from step 0)
 
 
 def _idm(v, gap, dv, v0, a, b, s0=2.0, headway=1.2):
@@ -92,56 +126,90 @@ def _idm(v, gap, dv, v0, a, b, s0=2.0, headway=1.2):
     return a * (1 - (v / max(v0, 0.1)) ** 4 - (s_star / max(gap, 0.05)) ** 2)
 
 
+def _long_acc(v: Vehicle, line_gap_m: float | None) -> float:
+    """Free-road IDM acceleration, limited by the stop line ``line_gap_m`` ahead (None: granted).
+
+    Braking for the line is a constant-deceleration stop 0.3 m before it, begun once that needs
+    0.6 x the comfortable deceleration (IDM's own approach to a standing obstacle creeps for
+    seconds at walking speed, which blurs the moment of arrival)."""
+    acc = _idm(v.v, 1e3, 0.0, v.v_cruise, v.a_max, v.b_comf)
+    if line_gap_m is not None:
+        need = v.v * v.v / (2 * max(line_gap_m - 0.3, 0.01))
+        if need >= 0.6 * v.b_comf or line_gap_m < 0.35:
+            acc = min(acc, -need)
+    return acc
+
+
+def _integrate(v: Vehicle, acc: float, dt: float) -> None:
+    acc = float(np.clip(acc, -8.0, v.a_max))
+    v_new = max(0.0, v.v + acc * dt)
+    if acc < 0 and v_new < 0.05:  # a stop ends at rest, not in an asymptotic crawl
+        v_new = 0.0
+    v.s += 0.5 * (v.v + v_new) * dt
+    v.v = v_new
+
+
+def _solo_stop_s(v: Vehicle, dt: float, v_stop: float = CURATION.v_stop_mps) -> float:
+    """Time (s) from spawn (s = 0, cruise speed) until the vehicle, alone, slows to <= 0.3 m/s at its
+    line: the curation's arrival (the start of its stop)."""
+    probe = Vehicle(v.vid, v.approach, v.maneuver, v.path, v.size_lwh, v.v_cruise, v.a_max, v.b_comf, v.dwell,
+                    v.reaction, 0.0, 0.0, v.v_cruise)
+    for k in range(1, 2000):
+        _integrate(probe, _long_acc(probe, probe.path.s_line - (probe.s + probe.size_lwh[0] / 2)), dt)
+        if probe.v <= v_stop:
+            return k * dt
+    raise RuntimeError(f"{v.vid} never stops at its line")
+
+
 def _sample_vehicles(rng, inter: Intersection, cfg: WorldConfig) -> list[Vehicle]:
-    def make(vid, approach, spawn_t):
+    def make(vid, approach):
         man = str(rng.choice(MANEUVERS, p=[0.5, 0.25, 0.25]))
         size = np.array([rng.uniform(4.2, 5.2), rng.uniform(1.8, 2.0), rng.uniform(1.4, 1.9)])
-        return Vehicle(vid, approach, man, inter.path(approach, man), size, rng.uniform(*cfg.cruise_mps),
-                       rng.uniform(*cfg.max_accel), rng.uniform(*cfg.comfort_decel), rng.uniform(*cfg.dwell_s),
-                       rng.uniform(*cfg.reaction_s), spawn_t)
-
-    ego = make("ego", 0, 0.0)
-    ego.s = float(max(0.0, ego.path.s_line - rng.uniform(18, 35)))
-    ego.v = ego.v_cruise
-    # time the ego needs to its line, roughly: cruise then brake
-    t_ego = (ego.path.s_line - ego.s) / ego.v_cruise + ego.v_cruise / (2 * ego.b_comf)
-    n = 1 + int(rng.choice(len(cfg.n_others_probs), p=np.asarray(cfg.n_others_probs) / sum(cfg.n_others_probs)))
-    approaches = list(rng.permutation([1, 2, 3])) + [int(rng.integers(1, 4)) for _ in range(max(0, n - 3))]
-    vehicles = [ego]
-    for i in range(n):
-        a = approaches[i]
-        target = t_ego + rng.uniform(-cfg.arrival_spread_s, cfg.arrival_spread_s)
-        v = make(f"car{i + 1}", a, 0.0)
-        travel = (v.path.s_line - 0.0) / v.v_cruise + v.v_cruise / (2 * v.b_comf)
-        v.spawn_t = max(0.0, target - travel)
-        v.s = max(0.0, travel - target) * v.v_cruise * 0.8 if target < travel else 0.0
+        v = Vehicle(vid, approach, man, inter.path(approach, man), size, rng.uniform(*cfg.cruise_mps),
+                    rng.uniform(*cfg.max_accel), rng.uniform(*cfg.comfort_decel), rng.uniform(*cfg.dwell_s),
+                    rng.uniform(*cfg.reaction_s), 0.0)
         v.v = v.v_cruise
+        return v
+
+    ego = make("ego", 0)
+    n_asked = 1 + int(rng.choice(len(cfg.n_asked_probs), p=np.asarray(cfg.n_asked_probs) / sum(cfg.n_asked_probs)))
+    n_bg = int(rng.choice(len(cfg.n_background_probs), p=np.asarray(cfg.n_background_probs) / sum(cfg.n_background_probs)))
+    approaches = [int(a) for a in rng.permutation([1, 2, 3])]
+    vehicles, offsets = [ego], [0.0]  # target arrival relative to the ego's
+    rel_p = np.asarray(cfg.relation_probs) / sum(cfg.relation_probs)
+    for i in range(min(3, n_asked + n_bg)):
+        v = make(f"car{i + 1}", approaches[i])
+        if i < n_asked:
+            v.asked = True
+            rel = int(rng.choice(3, p=rel_p))
+            offsets.append(-rng.uniform(*cfg.earlier_s) if rel == 0 else rng.uniform(*cfg.later_s) if rel == 2
+                           else rng.uniform(-cfg.tie_offset_s, cfg.tie_offset_s))
+        else:
+            offsets.append(rng.uniform(*cfg.background_s))
         vehicles.append(v)
-    same = [v for v in vehicles[1:] if sum(u.approach == v.approach for u in vehicles) > 1]
-    for k, v in enumerate(sorted(same, key=lambda u: u.vid)[1:]):  # later ones on a shared approach follow
-        v.spawn_t += 2.0 + k
-        v.s = 0.0
+    solo = [_solo_stop_s(v, DT_S) for v in vehicles]
+    t_ego = max(s - d for s, d in zip(solo, offsets))  # earliest ego arrival with every spawn time >= 0
+    for v, s, d in zip(vehicles, solo, offsets):
+        v.spawn_t = t_ego + d - s
     if rng.random() < cfg.queue_prob:
         lead = vehicles[int(rng.integers(1, len(vehicles)))]
-        v = make(f"car{len(vehicles)}", lead.approach, lead.spawn_t + rng.uniform(1.5, 3.0))
-        v.v = v.v_cruise
+        v = make(f"car{len(vehicles)}", lead.approach)
+        v.spawn_t = lead.spawn_t + rng.uniform(1.5, 3.0)
         vehicles.append(v)
-    if rng.random() < cfg.prestopped_prob and len(vehicles) > 1:
-        pv = vehicles[1]
-        if not any(u.approach == pv.approach for u in vehicles[2:]):
-            pv.spawn_t, pv.s, pv.v = 0.0, pv.path.s_line - pv.size_lwh[0] / 2 - 0.3, 0.0
-            pv.arrived_t = -rng.uniform(0.5, 3.0)  # stood still before the clip began
     return vehicles
 
 
-def _conflict(a: Vehicle, b: Vehicle, cache: dict) -> bool:
-    """Do the paths of a and b conflict inside the box? Cached per scenario by vehicle ids."""
-    if a.approach == b.approach:
+def _blocks(holder: Vehicle, cand: Vehicle, cache: dict) -> bool:
+    """Does ``holder`` (granted, not out of the box) still block ``cand``? It does until its centre is
+    1 m past the end of the conflict zone of the two paths (same approach: until it leaves the box).
+    Conflict zones are cached per scenario by vehicle ids."""
+    if holder.approach == cand.approach:
         return True
-    key = (a.vid, b.vid)
+    key = (holder.vid, cand.vid)
     if key not in cache:
-        cache[key] = paths_conflict(a.path, b.path)
-    return cache[key]
+        cache[key] = conflict_clear_s(holder.path, cand.path)
+    s_clear = cache[key]
+    return s_clear is not None and holder.s < s_clear + 1.0
 
 
 def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, conflicts: dict) -> None:
@@ -159,39 +227,52 @@ def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, confli
                 break
             cand = right[0]
             seen.add(id(cand))
-        if t - cand.arrived_t >= cand.dwell and not any(_conflict(cand, h, conflicts) for h in holders):
+        if t - cand.arrived_t >= cand.dwell and not any(_blocks(h, cand, conflicts) for h in holders):
             cand.granted_t = t
     # --- longitudinal control (IDM): leader on the same approach, and the stop line until granted
     for v in act:
+        if v.external:
+            continue
         go_t = None if v.granted_t is None else v.granted_t + v.reaction
         if go_t is not None and t < go_t:
             acc = -v.b_comf if v.v > 0 else 0.0  # reaction delay: stay put
         else:
-            acc = _idm(v.v, 1e3, 0.0, v.v_cruise, v.a_max, v.b_comf)
             front = v.s + v.size_lwh[0] / 2
-            if v.granted_t is None:
-                gap = v.path.s_line - front
-                acc = min(acc, _idm(v.v, gap, v.v, v.v_cruise, v.a_max, v.b_comf, s0=0.3))
+            acc = _long_acc(v, v.path.s_line - front if v.granted_t is None else None)
             for u in act:
                 if u is not v and u.approach == v.approach and u.s > v.s and u.s - v.s < 80:
                     gap = (u.s - u.size_lwh[0] / 2) - front
                     acc = min(acc, _idm(v.v, gap, v.v - u.v, v.v_cruise, v.a_max, v.b_comf))
-        acc = float(np.clip(acc, -8.0, v.a_max))
-        v_new = max(0.0, v.v + acc * dt)
-        v.s += 0.5 * (v.v + v_new) * dt
-        v.v = v_new
+        _integrate(v, acc, dt)
+        near_line = v.path.s_line - (v.s + v.size_lwh[0] / 2) < 3.0
+        if v.stop_t is None and v.granted_t is None and v.v <= CURATION.v_stop_mps and near_line:
+            v.stop_t = t + dt  # the state after this step is the one at t + dt
         if v.arrived_t is None and v.granted_t is None and v.v < 0.05 and v.path.s_line - (v.s + v.size_lwh[0] / 2) < 1.0:
-            v.arrived_t = t
+            v.arrived_t = t + dt
         if v.granted_t is not None and v.s - v.size_lwh[0] / 2 > v.path.s_box_out:
             v.cleared = True
+
+
+def activate(vehicles: list[Vehicle], t: float) -> None:
+    """Spawn the vehicles whose time has come at ``t`` (s) and retire those at the end of their path."""
+    for v in vehicles:
+        if not v.active and t >= v.spawn_t - 1e-9 and v.s < v.path.length:
+            v.active = True
+        if v.active and v.s >= v.path.length - 1.0:
+            v.active = False
+
+
+def setup(seed: int, cfg: WorldConfig) -> tuple[np.random.Generator, Intersection, list[Vehicle]]:
+    """The seeded draws of a scenario before its first step: (rng, intersection, vehicles, ego first)."""
+    rng = np.random.default_rng(seed)
+    inter = Intersection.sample(rng)
+    return rng, inter, _sample_vehicles(rng, inter, cfg)
 
 
 def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
     """Run one all-way-stop scenario to 6.4 s past its VQA frame."""
     cfg = cfg or WorldConfig()
-    rng = np.random.default_rng(seed)
-    inter = Intersection.sample(rng)
-    vehicles = _sample_vehicles(rng, inter, cfg)
+    rng, inter, vehicles = setup(seed, cfg)
     ego = vehicles[0]
     n_max = int(cfg.max_sim_s / DT_S)
     end_index = None
@@ -199,13 +280,13 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
     conflicts: dict = {}
     for k in range(n_max):
         t = k * DT_S
-        for v in vehicles:
-            if not v.active and t >= v.spawn_t - 1e-9 and v.s < v.path.length:
-                v.active = True
-            if v.active and v.s >= v.path.length - 1.0:
-                v.active = False
+        activate(vehicles, t)
         if end_index is None and ego.granted_t is not None and t >= ego.granted_t + ego.reaction + end_delay:
-            end_index = k
+            arr = [v.stop_t for v in vehicles if v.asked]
+            if all(a is not None for a in arr) and t >= max(arr, default=0.0) + cfg.end_after_arrival_s:
+                end_index = k
+            elif t >= ego.granted_t + ego.reaction + end_delay + 6.0:  # an asked vehicle is stuck: stop anyway
+                end_index = k
         for v in vehicles:
             if v.active:
                 v.rows.append((k, v.s, v.v))  # poses are looked up once per vehicle after the run
@@ -214,8 +295,9 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
         _step(vehicles, t, cfg, DT_S, conflicts)
     else:
         raise RuntimeError(f"seed {seed}: scenario did not finish in {cfg.max_sim_s} s (deadlock?)")
-    # the clip starts 3-5 s before the ego comes to rest (earlier simulated time is burn-in)
-    k0 = 0 if ego.arrived_t is None else max(0, int(round((ego.arrived_t - rng.uniform(*cfg.lead_in_s)) / DT_S)))
+    # the clip starts 2.5-4 s before the first arrival of the ego or an asked vehicle (earlier: burn-in)
+    first = [v.stop_t for v in vehicles if (v is ego or v.asked) and v.stop_t is not None]
+    k0 = 0 if not first else max(0, int(round((min(first) - rng.uniform(*cfg.lead_in_s)) / DT_S)))
     n_t = k + 1
     V = len(vehicles)
     xy, yaw, spd, valid = np.zeros((V, n_t, 2)), np.zeros((V, n_t)), np.zeros((V, n_t)), np.zeros((V, n_t), bool)
@@ -234,7 +316,8 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
                     tuple(int(vehicles[i].approach) for i in keep), tuple(vehicles[i].maneuver for i in keep),
                     np.stack([vehicles[i].size_lwh for i in keep]), xy[sl], yaw[sl], spd[sl], valid[sl],
                     tuple(shift(vehicles[i].arrived_t) for i in keep), tuple(shift(vehicles[i].granted_t) for i in keep),
-                    end_index - k0)
+                    end_index - k0, tuple(shift(vehicles[i].stop_t) for i in keep),
+                    tuple(vehicles[i].asked for i in keep), k0)
 
 
 def scenario_to_clip(sc: Scenario, clip_id: str) -> Clip:

@@ -1,10 +1,9 @@
-"""Shared training plumbing: optimiser groups, schedules, checkpoints (atomic, resumable), logging."""
+"""Shared training plumbing: checkpoints (atomic, resumable), RNG state, logging (the LR schedule is transformers')."""
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import random
 import shutil
@@ -12,14 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
-
-def cosine_with_warmup(step: int, total: int, warmup: int, min_factor: float) -> float:
-    """LR factor: linear warm-up to 1, then cosine decay to ``min_factor``."""
-    if warmup > 0 and step < warmup:
-        return (step + 1) / warmup
-    p = min(1.0, (step - warmup) / max(1, total - warmup))
-    return min_factor + (1 - min_factor) * 0.5 * (1 + math.cos(math.pi * p))
 
 
 def rng_state() -> dict:
@@ -85,37 +76,133 @@ def load_trainer_state(ckpt: Path) -> dict:
     return _join_tensors(json.loads((ckpt / "trainer_state.json").read_text()), tensors)
 
 
+CHECKPOINT_MARKER = "checkpoint_complete.json"
+"""Written last into a checkpoint dir (``{"step": N}``); a dir without it is incomplete (a kill mid-save)."""
+
+
+def _is_complete(d: Path) -> int | None:
+    """The step of a complete checkpoint dir, else None. A legacy ``checkpoint`` (no marker) counts if whole."""
+    try:
+        return int(json.loads((d / CHECKPOINT_MARKER).read_text())["step"])
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # a marker cut short by a kill
+    if d.name == "checkpoint" and (d / "trainer_state.json").is_file() and (d / "trainer_state.safetensors").is_file():
+        try:  # written by a version before markers: ``checkpoint`` only ever appeared by an atomic rename
+            return int(load_trainer_state(d)["step"])
+        except Exception:  # noqa: BLE001 - an unreadable legacy state is simply not a checkpoint
+            return None
+    return None
+
+
+def find_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint of a run: ``checkpoint``, or ``checkpoint.tmp`` / ``checkpoint.old``
+    when a kill interrupted the swap in :func:`save_checkpoint`; None if there is none. Read-only.
+
+    Ties prefer ``checkpoint``. Use :func:`checkpoint_step` for its step.
+    """
+    run_dir = Path(run_dir)
+    found = [(s, i, d) for i, d in enumerate(run_dir / n for n in ("checkpoint", "checkpoint.tmp", "checkpoint.old"))
+             if d.is_dir() and (s := _is_complete(d)) is not None]
+    if not found:
+        return None
+    return max(found, key=lambda x: (x[0], -x[1]))[2]
+
+
+def checkpoint_step(ckpt: Path) -> int:
+    """Step of a complete checkpoint dir (from its marker)."""
+    s = _is_complete(Path(ckpt))
+    if s is None:
+        raise FileNotFoundError(f"{ckpt}: not a complete checkpoint")
+    return s
+
+
+def _remove_dir(d: Path) -> None:
+    """Delete a checkpoint dir, its completion marker first (so a half-deleted dir never looks complete)."""
+    if d.exists():
+        (d / CHECKPOINT_MARKER).unlink(missing_ok=True)
+        shutil.rmtree(d)
+
+
+def _promote(run_dir: Path) -> None:
+    """Make ``checkpoint`` the newest complete checkpoint (finishing a swap a kill interrupted).
+
+    Every step keeps at least one complete checkpoint on disk, so a kill at any point is safe.
+    """
+    final, tmp, old = run_dir / "checkpoint", run_dir / "checkpoint.tmp", run_dir / "checkpoint.old"
+    best = find_checkpoint(run_dir)
+    if best == tmp:
+        if final.exists():
+            _remove_dir(old)
+            os.replace(final, old)  # old = the previous complete checkpoint
+        os.replace(tmp, final)
+    elif best == old and not final.exists():
+        os.replace(old, final)
+    _remove_dir(old)  # once ``checkpoint`` is the newest, the others are stale
+    _remove_dir(tmp)
+
+
 def save_checkpoint(run_dir: Path, model, optimizer, scheduler, step: int, extra: dict) -> Path:
-    """``run_dir/checkpoint``: model (save_pretrained, safetensors) + trainer state, replaced atomically."""
+    """``run_dir/checkpoint``: model (save_pretrained, safetensors) + trainer state + completion marker.
+
+    Written to ``checkpoint.tmp`` (marker last), then swapped in; a kill between any two file
+    operations leaves a complete checkpoint that :func:`find_checkpoint` finds (old or new step).
+    """
+    run_dir = Path(run_dir)
+    _promote(run_dir)  # a previous save killed mid-swap: settle it before touching checkpoint.tmp
     tmp = run_dir / "checkpoint.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
     model.save_pretrained(tmp)
     save_trainer_state(tmp, {"optimizer": optimizer.state_dict(),
                              "scheduler": scheduler.state_dict() if scheduler else None,
                              "step": step, "rng": rng_state(), "extra": extra})
-    final = run_dir / "checkpoint"
-    old = run_dir / "checkpoint.old"
-    shutil.rmtree(old, ignore_errors=True)
-    if final.exists():
-        os.replace(final, old)
-    os.replace(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+    write_json(tmp / CHECKPOINT_MARKER, {"step": int(step)})
+    _promote(run_dir)
+    return run_dir / "checkpoint"
 
 
 class MetricLogger:
-    """Appends rows to ``run_dir/metrics.csv`` and TensorBoard (``run_dir/tb``)."""
+    """Appends rows to ``run_dir/metrics.csv`` and TensorBoard (``run_dir/tb``).
 
-    def __init__(self, run_dir: Path, resume: bool = False):
+    A fresh run (``resume=False``) starts a new CSV. On resume, pass the checkpoint's step as
+    ``resume_step``: rows logged after it (by the killed run, for steps the resumed run will redo)
+    are dropped, so the CSV holds each step once and loses none up to the checkpoint; TensorBoard
+    events after it are purged likewise.
+    """
+
+    def __init__(self, run_dir: Path, resume: bool = False, resume_step: int | None = None):
         self.path = run_dir / "metrics.csv"
         if not resume and self.path.exists():
             self.path.unlink()
+        if resume and resume_step is not None and self.path.exists():
+            self._truncate(resume_step)
         self._tb = None
         try:
             from torch.utils.tensorboard import SummaryWriter
-            self._tb = SummaryWriter(str(run_dir / "tb"))
+            purge = resume_step + 1 if resume and resume_step is not None else None
+            self._tb = SummaryWriter(str(run_dir / "tb"), purge_step=purge)
         except ImportError:  # tensorboard is a dependency; without it we still write CSV
             self._tb = None
+
+    def _truncate(self, step: int) -> None:
+        """Keep the header and the rows with step <= ``step`` (atomic rewrite)."""
+        with open(self.path, newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows:
+            return
+        head, body = rows[0], rows[1:]
+        col = head.index("step") if "step" in head else 0
+        keep = []
+        for r in body:
+            try:
+                if len(r) == len(head) and float(r[col]) <= step:
+                    keep.append(r)
+            except ValueError:  # a line cut short by the kill
+                continue
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            csv.writer(f).writerows([head] + keep)
+        os.replace(tmp, self.path)
 
     def log(self, step: int, row: dict) -> None:
         row = {"step": step, **{k: float(v) for k, v in row.items()}}

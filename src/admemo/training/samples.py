@@ -2,8 +2,9 @@
 
 Per clip: one driving sample per keyframe (weight 1; CoT + memory + trajectory), one memory-writing
 sample per keyframe (weight c1; skipped when c1 = 0, as for the all-way stop) and one VQA sample
-(weight c2). Memory inputs are teacher-forced: the curated memory of earlier keyframes (``ours``),
-their CoT (``cot``) or nothing (``none``). Baselines that do not write memory (``none``, ``cot``)
+(weight c2). Memory inputs are teacher-forced (:func:`admemo.agent.memory.prompt_memory` with no own
+entries): the curated memory of earlier keyframes (``ours``), their CoT (``cot``), the curated text of
+``spec.reference_kind`` (``reference``) or nothing (``none``). Baselines that do not write memory (``none``, ``cot``)
 keep the output grammar with an empty memory block.
 """
 
@@ -12,8 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterator
 
+from admemo.agent.grammar import render_memory_block
+from admemo.agent.memory import prompt_memory
 from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, driving_prompt, driving_target,
-                                  memwrite_prompt, memwrite_target, reference_entries, vqa_prompt)
+                                  memwrite_prompt, memwrite_target, vqa_prompt)
 from admemo.models.base import PromptInput
 from admemo.schema.clip import Clip
 
@@ -32,13 +35,13 @@ def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
     writes_memory = spec.memory_mode in ("ours", "reference")
     out = []
     for k in range(len(clip.keyframes)):
-        entries = reference_entries(spec, clip, k)
+        entries = prompt_memory(spec, clip, k)  # teacher forcing: curated text of the mode's kind
         out.append(SFTSample(driving_prompt(spec, clip, frames, k, entries),
                              driving_target(spec, clip, k, None if writes_memory else ""), 1.0, "driving"))
         if c1 > 0 and writes_memory:
             out.append(SFTSample(memwrite_prompt(spec, clip, frames, k, entries), memwrite_target(clip, k), c1, "memwrite"))
     if clip.mcq is not None and c2 > 0:
-        out.append(SFTSample(vqa_prompt(spec, clip, frames, reference_entries(spec, clip, len(clip.keyframes))),
+        out.append(SFTSample(vqa_prompt(spec, clip, frames, prompt_memory(spec, clip, len(clip.keyframes))),
                              answer_target(clip), c2, "vqa"))
     return out
 
@@ -52,12 +55,14 @@ def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0
 
 def corpus(spec_modes: list[AgentSpec], clips: list[Clip]) -> Iterator[str]:
     """Every prompt and target text the agent will see (images excluded), for training a tokenizer."""
+    refs = [{kind: spec.replace(memory_mode="reference", reference_kind=kind) for kind in ("memory", "cot")}
+            for spec in spec_modes]
     for clip in clips:
-        for spec in spec_modes:
+        for spec, ref in zip(spec_modes, refs):
             for k in range(len(clip.keyframes)):
                 yield driving_target(spec, clip, k)
-                yield "Memory:\n" + "\n".join(f"[-{0.4 * (a + 1):.1f}s] {kf.memory}" for a, kf in enumerate(clip.keyframes[:k][::-1][:spec.window]))
-                yield "\n".join(f"[-{0.4 * (a + 1):.1f}s] {kf.cot}" for a, kf in enumerate(clip.keyframes[:k][::-1][:spec.window]))
+                for kind, head in (("memory", "Memory:\n"), ("cot", "")):  # both kinds, as every mode can show them
+                    yield head + render_memory_block(prompt_memory(ref[kind], clip, k), window=spec.window)
             if clip.mcq:
                 q = clip.mcq
                 yield f"Question: {q.question}\nOptions: " + " ".join(f"{chr(65 + i)}. {o}" for i, o in enumerate(q.options))

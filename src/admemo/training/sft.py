@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import logging
 import os
 import time
 from dataclasses import dataclass, field
@@ -25,12 +26,19 @@ from typing import Literal
 import numpy as np
 import torch
 from tqdm import tqdm
+from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo.agent.prompts import AgentSpec, ClipFrames
-from admemo.schema.io import read_clips
-from admemo.training.common import (MetricLogger, cosine_with_warmup, load_trainer_state, save_checkpoint,
-                                    seed_everything, set_rng_state, write_json)
+from admemo.cli.configfile import config_to_dict, save_config
+from admemo.defaults import WINDOW
+from admemo.errors import AdmemoError
+from admemo.models.registry import stamp_model
+from admemo.schema.io import SkipReport, read_clips
+from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
+                                    seed_everything, set_rng_state)
 from admemo.training.samples import clip_samples, corpus, count_samples
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -40,41 +48,69 @@ class SFTConfig:
     data: Path = Path("data/allway")
     """Dataset directory (reads sft.parquet)."""
     out: Path = Path("runs/sft")
+    """Run directory: checkpoint/, metrics.csv, sft_config.json, and the final model/."""
     memory_mode: Literal["none", "cot", "ours"] = "ours"
+    """What the driving prompts remember: nothing, the past CoT, or the past memory entries (AD-Memo)."""
     init: Path | None = None
     """Start from this saved model (tiny or hf directory); default: a new tiny VLA."""
     backend: Literal["tiny", "hf"] = "tiny"
-    window: int = 50
+    """Backend of a new model (hf needs --init pointing at a local model directory)."""
+    window: int = WINDOW
     """Memory horizon T (entries)."""
     epochs: float = 2.0
+    """Passes over the SFT samples (> 0; fractions allowed)."""
     batch_size: int = 128
+    """Samples per optimiser step (global, over all ranks)."""
     lr_lm: float = 1e-4
+    """Peak learning rate of the language model."""
     lr_vision: float = 1e-5
+    """Peak learning rate of the vision encoder."""
     betas: tuple[float, float] = (0.9, 0.95)
+    """AdamW betas."""
     eps: float = 1e-8
+    """AdamW epsilon."""
     weight_decay: float = 0.1
+    """AdamW weight decay."""
     warmup_steps: int = 100
+    """Linear warm-up steps of the cosine schedule."""
     min_lr_factor: float = 0.01
+    """The cosine schedule ends at this fraction of the peak learning rates."""
     grad_clip: float = 1.0
+    """Gradient-norm clip."""
     c1: float = 0.0
     """Memory-writing weight (1 for general driving, 0 for all-way stop)."""
     c2: float = 10.0
     """VQA weight."""
     max_clips: int | None = None
+    """Use only the first N clips of sft.parquet (default: all)."""
     save_every: int = 200
+    """Checkpoint every N optimiser steps (and at the end)."""
     max_steps: int | None = None
     """Stop after this many optimiser steps (for tests and resume checks)."""
     stop_after: int | None = None
     """Leave after this many steps with a checkpoint, as if killed (the schedule keeps its full length)."""
     resume: bool = False
+    """Continue from OUT/checkpoint (exactly: same data order, RNG and schedule)."""
     seed: int = 0
+    """Seed of the model init, data order and sampling."""
     tiny: dict[str, int] = field(default_factory=dict)
     """Overrides of the tiny model's config (TinyVLAConfig fields)."""
+    skip_invalid: bool = False
+    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
+
+    def __post_init__(self):
+        from admemo.cli import checks
+        checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
+        checks.at_least(self, 1, "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
+        checks.at_least(self, 0, "window", "warmup_steps", "lr_vision", "weight_decay", "c1", "c2")
+        checks.unit_closed(self, "min_lr_factor")
+        if not all(0 <= b < 1 for b in self.betas):
+            checks.fail("betas", "two numbers in [0, 1)", self.betas)
 
     @classmethod
     def presets(cls) -> dict:
-        """Named defaults for ``--preset``: ``tiny`` (CPU); without it the defaults are the paper's (Table 7)."""
-        return {"tiny": cls.tiny_preset()}
+        """Named defaults for ``--preset``: ``tiny`` (CPU) and ``paper`` (Table 7, the plain defaults)."""
+        return {"tiny": cls.tiny_preset(), "paper": cls()}
 
     @staticmethod
     def tiny_preset(**kw) -> "SFTConfig":
@@ -100,11 +136,11 @@ def build_model(cfg, clips):
     if cfg.init is not None:
         return load_policy(cfg.init)
     if cfg.backend != "tiny":
-        raise ValueError("the hf backend needs --init pointing at a local model directory")
+        raise AdmemoError("--backend hf needs --init pointing at a local model directory (see HFVLA.from_base)")
     from admemo.models.tiny.configuration_tiny import TinyVLAConfig
     from admemo.models.tiny.modeling_tiny import TinyVLA
     from admemo.models.tiny.tokenizer import TextCodec, build_tokenizer
-    tc = TinyVLAConfig(**cfg.tiny)
+    tc = TinyVLAConfig.from_overrides(cfg.tiny)
     specs = [AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, m, cfg.window) for m in ("ours", "cot")]
     return TinyVLA(tc, TextCodec(build_tokenizer(corpus(specs, clips), tc.n_bins), tc.n_bins))
 
@@ -118,15 +154,19 @@ def train_sft(cfg: SFTConfig) -> Path:
     rank, world = _dist()
     seed_everything(cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    clips = list(itertools.islice(read_clips(cfg.data / "sft.parquet"), cfg.max_clips))
+    run_cfg = cfg  # as given (a resume below points init at the checkpoint)
+    report = SkipReport()
+    clips = list(itertools.islice(read_clips(cfg.data / "sft.parquet", on_invalid="skip" if cfg.skip_invalid else "raise",
+                                             report=report), cfg.max_clips))
     if not clips:
-        raise ValueError(f"no SFT clips in {cfg.data / 'sft.parquet'}")
-    ckpt = cfg.out / "checkpoint"
-    resuming = cfg.resume and ckpt.exists()
+        raise AdmemoError(f"no SFT clips in {cfg.data / 'sft.parquet'}" + (f" ({report.summary()})" if report.count else ""))
+    ckpt = find_checkpoint(cfg.out) if cfg.resume else None  # also finds a swap cut short by a kill
+    resuming = ckpt is not None
     if resuming:
         cfg = dataclasses.replace(cfg, init=ckpt)
     model = build_model(cfg, clips)
     spec = spec_for(model, cfg.memory_mode, cfg.window)
+    stamp_model(model, spec, clips[0], "sft", cfg.out, config_to_dict(run_cfg))
     dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
     model.to(dev)
     frames = [ClipFrames(c) for c in clips]
@@ -136,7 +176,8 @@ def train_sft(cfg: SFTConfig) -> Path:
     opt = torch.optim.AdamW([{"params": model.vision_parameters(), "lr": cfg.lr_vision},
                              {"params": model.language_parameters(), "lr": cfg.lr_lm}],
                             betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: cosine_with_warmup(s, total, cfg.warmup_steps, cfg.min_lr_factor))
+    # transformers' schedule: linear warm-up from 0 over warmup_steps, then cosine to min_lr_factor x lr
+    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.warmup_steps, total, min_lr_rate=cfg.min_lr_factor)
     step = 0
     if resuming:
         st = load_trainer_state(ckpt)
@@ -145,8 +186,8 @@ def train_sft(cfg: SFTConfig) -> Path:
         step = st["step"]
         set_rng_state(st["rng"])
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else None
-    logger = MetricLogger(cfg.out, resume=resuming) if rank == 0 else None
-    write_json(cfg.out / "sft_config.json", {k: str(v) for k, v in dataclasses.asdict(cfg).items()})
+    logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if rank == 0 else None
+    save_config(cfg.out / "sft_config.json", run_cfg, command="train sft")
     cache: dict = {}
 
     def sample(ci, si):
@@ -198,6 +239,8 @@ def train_sft(cfg: SFTConfig) -> Path:
             bar.close()
             return cfg.out / "checkpoint"
     bar.close()
+    if report.count and rank == 0:
+        log.warning("train sft: %s", report.summary())
     if rank == 0:
         model.save_pretrained(cfg.out / "model")
         logger.close()

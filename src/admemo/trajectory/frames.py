@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from admemo.geometry.kinematics import speeds_from_waypoints, step_displacements  # noqa: F401 (re-exported)
+
 
 def wrap_angle(a):
     """Wrap angles (rad) to [-pi, pi)."""
@@ -26,21 +28,6 @@ def ego_to_world(xy_ego: np.ndarray, origin_xy: np.ndarray, origin_yaw: float | 
     c, s = np.asarray(np.cos(origin_yaw))[..., None], np.asarray(np.sin(origin_yaw))[..., None]
     p = np.asarray(xy_ego)
     return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], -1) + np.asarray(origin_xy)[..., None, :]
-
-
-def step_displacements(xy: np.ndarray, origin: bool = True) -> np.ndarray:
-    """Per-step displacements (..., M, 2); with ``origin`` the ego origin precedes waypoint 1."""
-    xy = np.asarray(xy, dtype=np.float64)
-    prev = np.concatenate([np.zeros_like(xy[..., :1, :]), xy[..., :-1, :]], -2) if origin else None
-    if origin:
-        return xy - prev
-    return np.diff(xy, axis=-2)
-
-
-def speeds_from_waypoints(xy: np.ndarray, dt: float = 0.1) -> np.ndarray:
-    """Speeds (..., M) in m/s by finite differences at ``dt`` s, origin before waypoint 1 (DESIGN.md)."""
-    d = step_displacements(xy)
-    return np.hypot(d[..., 0], d[..., 1]) / dt
 
 
 def heading_vectors(xy: np.ndarray, min_step_m: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:

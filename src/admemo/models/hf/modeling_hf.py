@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from admemo.agent.grammar import IMAGE, SPECIAL_TOKENS, traj_token
-from admemo.models.base import Policy, Sample
+from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
+from admemo.models.base import Policy, Sample, quiet_progress_bars
 
 
 @dataclass
@@ -36,6 +37,8 @@ class HFVLAConfig:
 
 
 class HFVLA(Policy):
+    backend = "hf"
+
     def __init__(self, model, tokenizer, image_processor, config: HFVLAConfig):
         super().__init__()
         self.model, self.tokenizer, self.image_processor, self.config = model, tokenizer, image_processor, config
@@ -60,17 +63,23 @@ class HFVLA(Policy):
     def from_pretrained(cls, path) -> "HFVLA":
         from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
         path = Path(path)
+        from admemo.models.registry import attach_meta
         cfg = HFVLAConfig(**json.loads((path / "admemo_hf.json").read_text()))
-        return cls(AutoModelForImageTextToText.from_pretrained(path), AutoTokenizer.from_pretrained(path),
-                   AutoImageProcessor.from_pretrained(path), cfg)
+        with quiet_progress_bars():
+            model = cls(AutoModelForImageTextToText.from_pretrained(path), AutoTokenizer.from_pretrained(path),
+                        AutoImageProcessor.from_pretrained(path), cfg)
+        return attach_meta(model, path)
 
     def save_pretrained(self, path) -> None:
         path = Path(path)
+        from admemo.models.registry import write_admemo_files
         path.mkdir(parents=True, exist_ok=True)
-        self.model.save_pretrained(path)
+        with quiet_progress_bars():
+            self.model.save_pretrained(path)
         self.tokenizer.save_pretrained(path)
         self.image_processor.save_pretrained(path)
         (path / "admemo_hf.json").write_text(json.dumps(asdict(self.config), indent=2))
+        write_admemo_files(self, path)
 
     # -- parameter groups ---------------------------------------------------------------------
     def vision_parameters(self):
@@ -126,7 +135,7 @@ class HFVLA(Policy):
 
     # -- sampling and scoring -----------------------------------------------------------------
     @torch.no_grad()
-    def generate(self, prompts, temperature=0.6, top_p=0.98, max_new_tokens=64, stop_text=(), generator=None):
+    def generate(self, prompts, temperature=TEMPERATURE, top_p=TOP_P, max_new_tokens=MAX_NEW_TOKENS, stop_text=(), generator=None):
         if generator is not None:  # HF sampling uses the global RNG: derive it from the caller's generator
             torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=generator)))
         inp = self._inputs(prompts)

@@ -3,21 +3,32 @@
 Each ``<|image|>`` placeholder in a prompt stands for ``visual_tokens_per_frame`` positions whose
 embeddings are the CNN's outputs for that frame. Prompts are left-padded; generation uses the
 decoder's KV cache. The image encoding of prompts that share an ``image_key`` is computed once.
+
+The model is a ``transformers`` :class:`~transformers.PreTrainedModel` (``model_type``
+``admemo_tiny_vla``, registered with ``AutoConfig`` / ``AutoModel`` on ``import admemo``), so
+``save_pretrained`` writes ``config.json`` + ``model.safetensors`` the usual way and
+``AutoModel.from_pretrained(dir)`` loads it; the tokenizer (``tokenizer.json``) is loaded with it.
+Fresh weights are exactly the ones the pre-``transformers`` version drew for the same seed (the CNN
+keeps PyTorch's default init, the decoder its Llama init). Directories saved by that version (a
+config.json without ``model_type``) still load through :meth:`TinyVLA.from_pretrained`.
 """
 
 from __future__ import annotations
 
 import inspect
+import json
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 from torch import nn
-from transformers import LlamaConfig, LlamaForCausalLM
+from transformers import LlamaConfig, LlamaForCausalLM, PreTrainedModel
 
 from admemo.agent.grammar import IMAGE
-from admemo.models.base import Policy, PromptInput, Sample, sample_top_p
+from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
+from admemo.errors import AdmemoError
+from admemo.models.base import Policy, PromptInput, Sample, quiet_progress_bars, sample_top_p
 from admemo.models.tiny.configuration_tiny import TinyVLAConfig
 from admemo.models.tiny.tokenizer import TextCodec
 
@@ -49,19 +60,48 @@ class ImageEncoder(nn.Module):
         return self.proj(f.flatten(2).transpose(1, 2))
 
 
-class TinyVLA(Policy):
-    def __init__(self, config: TinyVLAConfig, codec: TextCodec):
-        super().__init__()
-        config.vocab_size = codec.vocab_size
-        self.config, self.codec = config, codec
+class TinyVLA(PreTrainedModel, Policy):
+    """CNN frames -> visual tokens -> Llama decoder. ``codec`` is the text tokenizer (``TextCodec``)."""
+
+    config_class = TinyVLAConfig
+    base_model_prefix = "tiny_vla"
+    main_input_name = "input_ids"
+    backend = "tiny"
+
+    def __init__(self, config: TinyVLAConfig, codec: TextCodec | None = None):
+        if codec is not None:  # a new model: the vocabulary and special ids come from its tokenizer
+            config.vocab_size, config.pad_token_id = codec.vocab_size, codec.pad_id
+            config.bos_token_id, config.eos_token_id = codec.bos_id, codec.eos_id
+            config.image_token_id = codec.special[IMAGE]
+        if config.vocab_size < 1 or config.image_token_id is None:
+            raise AdmemoError("TinyVLA needs a tokenizer: pass codec=TextCodec(...) or a config with vocab_size and token ids")
+        super().__init__(config)
+        self.codec = codec
         self.vision = ImageEncoder(config.hidden_size, config.visual_tokens_per_frame)
-        lc = LlamaConfig(vocab_size=codec.vocab_size, hidden_size=config.hidden_size,
+        lc = LlamaConfig(vocab_size=config.vocab_size, hidden_size=config.hidden_size,
                          intermediate_size=config.intermediate_size, num_hidden_layers=config.num_layers,
                          num_attention_heads=config.num_heads, num_key_value_heads=config.num_heads,
-                         max_position_embeddings=config.max_positions, pad_token_id=codec.pad_id,
-                         bos_token_id=codec.bos_id, eos_token_id=codec.eos_id, tie_word_embeddings=True)
+                         max_position_embeddings=config.max_positions, pad_token_id=config.pad_token_id,
+                         bos_token_id=config.bos_token_id, eos_token_id=config.eos_token_id, tie_word_embeddings=True)
         self.lm = LlamaForCausalLM(lc)
-        self.image_id = codec.special[IMAGE]
+        self.image_id = config.image_token_id
+        self._constructing = True
+        self.post_init()
+        self._constructing = False
+
+    def _init_weights(self, module):
+        """Keep the construction-time init: PyTorch's default for the CNN, the decoder's own Llama init."""
+
+    def initialize_weights(self):
+        """Construction: no second pass over the decoder (its own ``post_init`` already drew its weights), so a
+        fresh model gets the same weights for a seed as before the tiny model was a ``PreTrainedModel``.
+        Loading (``from_pretrained``): the usual pass, which fills what the checkpoint does not hold (the
+        rotary ``inv_freq`` buffers)."""
+        if not getattr(self, "_constructing", False):
+            super().initialize_weights()
+
+    def get_input_embeddings(self):
+        return self.lm.get_input_embeddings()
 
     # -- parameters groups (two learning rates in SFT) ----------------------------------------
     def vision_parameters(self):
@@ -132,7 +172,7 @@ class TinyVLA(Policy):
 
     # -- generation ---------------------------------------------------------------------------
     @torch.no_grad()
-    def generate(self, prompts, temperature=0.6, top_p=0.98, max_new_tokens=64, stop_text=(), generator=None):
+    def generate(self, prompts, temperature=TEMPERATURE, top_p=TOP_P, max_new_tokens=MAX_NEW_TOKENS, stop_text=(), generator=None):
         stop_ids = {self.codec.eos_id} | {self.codec.special[t] for t in stop_text if t in self.codec.special}
         ids, mask = self._left_pad([self._prompt_ids(p.text) for p in prompts])
         emb = self._embed(ids, self._images(prompts))
@@ -175,22 +215,53 @@ class TinyVLA(Policy):
         return logp, rmask
 
     # -- persistence --------------------------------------------------------------------------
-    def save_pretrained(self, path) -> None:
+    def save_pretrained(self, path, **kwargs) -> None:
+        """``config.json`` (model_type admemo_tiny_vla), ``model.safetensors``, ``tokenizer.json``, and the
+        admemo files (``admemo_model.json``: backend + agent format, ``README.md``: model card)."""
+        from admemo.models.registry import write_admemo_files
         path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
-        self.config.save(path / "config.json")
-        self.codec.save(str(path / "tokenizer.json"))
-        sd = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        sd.pop("lm.lm_head.weight", None)  # tied to the input embeddings
-        save_file(sd, str(path / "model.safetensors"))
+        with quiet_progress_bars():
+            super().save_pretrained(path, **kwargs)
+        self._require_codec().save(str(path / "tokenizer.json"))
+        write_admemo_files(self, path)
 
     @classmethod
-    def from_pretrained(cls, path) -> "TinyVLA":
+    def from_pretrained(cls, path, *args, **kwargs) -> "TinyVLA":
+        """Load a saved tiny model (also directories saved before it was a ``transformers`` model)."""
         path = Path(path)
-        cfg = TinyVLAConfig.load(path / "config.json")
+        if not (path / "tokenizer.json").exists():
+            raise AdmemoError(f"{path}: no tokenizer.json (a tiny VLA directory has config.json, model.safetensors, tokenizer.json)")
+        raw = json.loads((path / "config.json").read_text()) if (path / "config.json").exists() else {}
+        if TinyVLAConfig.is_legacy_json(raw):
+            model = cls._from_legacy(path)
+        else:
+            with quiet_progress_bars():
+                model, info = super().from_pretrained(path, *args, output_loading_info=True, **kwargs)
+            bad = {k: v for k, v in info.items() if k in ("missing_keys", "unexpected_keys", "mismatched_keys") and v}
+            if bad:
+                raise AdmemoError(f"{path}: model.safetensors does not match config.json ({bad})")
+            model.codec = TextCodec.load(str(path / "tokenizer.json"), model.config.n_bins)
+        if model.codec.vocab_size != model.config.vocab_size:
+            raise AdmemoError(f"{path}: tokenizer.json has {model.codec.vocab_size} tokens, config.json vocab_size {model.config.vocab_size}")
+        from admemo.models.registry import attach_meta
+        return attach_meta(model, path)
+
+    @classmethod
+    def _from_legacy(cls, path: Path) -> "TinyVLA":
+        cfg = TinyVLAConfig.from_legacy_json(path / "config.json")
         model = cls(cfg, TextCodec.load(str(path / "tokenizer.json"), cfg.n_bins))
         missing, unexpected = model.load_state_dict(load_file(str(path / "model.safetensors")), strict=False)
         if unexpected or [m for m in missing if m != "lm.lm_head.weight"]:
-            raise ValueError(f"{path}: checkpoint does not match the config (missing {missing}, unexpected {unexpected})")
+            raise AdmemoError(f"{path}: checkpoint does not match the config (missing {missing}, unexpected {unexpected})")
         model.lm.tie_weights()
         return model
+
+    def _require_codec(self) -> TextCodec:
+        if self.codec is None:
+            raise AdmemoError("this TinyVLA has no tokenizer (load it with TinyVLA.from_pretrained or pass codec=)")
+        return self.codec
+
+
+from admemo.models.registry import register_auto_classes  # noqa: E402
+
+register_auto_classes()  # AutoConfig / AutoModel know admemo_tiny_vla

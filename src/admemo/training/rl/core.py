@@ -1,4 +1,4 @@
-"""Da Capo RL math as pure functions over tensors (Sec. 3.2, eq. 3, App. A; DESIGN.md).
+"""Da Capo RL math as pure functions over tensors (Sec. 3.2, eq. 3, App. A; docs/design.md).
 
 Shapes: ``K`` rollouts of one clip, ``n`` driving steps; token tensors are ``(B, L)`` with a mask.
 
@@ -60,7 +60,7 @@ def group_normalize(g: torch.Tensor, mode: str = "std", const: float = CONST_SCA
 
 
 def dacapo_returns(r_drive: torch.Tensor, r_vqa: torch.Tensor, lam: float = 0.5):
-    """G_drive (K, n), G_mem (K, n), G_vqa (K,) as DESIGN.md."""
+    """G_drive (K, n), G_mem (K, n), G_vqa (K,) as docs/design.md."""
     r_drive = torch.as_tensor(r_drive, dtype=torch.float64)
     r_vqa = torch.as_tensor(r_vqa, dtype=torch.float64)
     n = r_drive.shape[1]

@@ -13,8 +13,8 @@ plus loss, KL, clip fraction and grad norm.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,14 +24,20 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from admemo.cli.configfile import config_to_dict, save_config
+from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P, WINDOW
+from admemo.errors import AdmemoError
 from admemo.metrics.core import ade_per_rollout
 from admemo.models.loading import load_policy
+from admemo.models.registry import stamp_model
 from admemo.rollout.engine import run_rollouts
-from admemo.schema.io import read_clips
-from admemo.training.common import (MetricLogger, load_trainer_state, save_checkpoint, seed_everything,
-                                    set_rng_state, write_json)
+from admemo.schema.io import SkipReport, read_clips
+from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint, seed_everything,
+                                    set_rng_state)
 from admemo.training.rl.core import dacapo_advantages, ppo_loss, token_advantages
 from admemo.training.sft import spec_for
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -41,39 +47,68 @@ class RLConfig:
     init: Path
     """The SFT model directory (also the frozen KL reference)."""
     data: Path = Path("data/allway")
+    """Dataset directory (reads rl.parquet)."""
     out: Path = Path("runs/rl")
+    """Run directory: checkpoint/, metrics.csv, rl_config.json, and the final model/."""
     memory_mode: Literal["none", "cot", "ours"] = "ours"
+    """Memory the rollouts carry (as the SFT model was trained)."""
     variant: Literal["dacapo", "capo", "capo_const", "grpo_traj"] = "dacapo"
-    window: int = 50
+    """Advantage estimator: Da Capo, Capo without std, Capo with constant scaling, trajectory-level GRPO."""
+    window: int = WINDOW
+    """Memory horizon T (entries)."""
     steps: int = 420
+    """RL steps (each: rollouts on clips_per_step clips, then one epoch of updates)."""
     clips_per_step: int = 12
+    """Clips sampled per RL step."""
     k: int = 12
     """Rollouts per clip (the group)."""
     lam: float = 0.5
     """lambda_VQA."""
     lr: float = 3e-6
+    """AdamW learning rate (constant)."""
     betas: tuple[float, float] = (0.9, 0.999)
+    """AdamW betas."""
     eps: float = 1e-6
+    """AdamW epsilon."""
     weight_decay: float = 0.01
+    """AdamW weight decay."""
     grad_clip: float = 1.0
+    """Gradient-norm clip."""
     accum_rows: int = 60
+    """Sample rows per optimiser step (a multiple of micro_batch)."""
     eps_low: float = 0.20
+    """PPO clip below: ratio >= 1 - eps_low."""
     eps_high: float = 0.28
+    """PPO clip above: ratio <= 1 + eps_high."""
     kl_coef: float = 0.001
+    """Weight of the k3 KL to the frozen SFT model."""
     is_cap: float = 2.0
-    temperature: float = 0.6
-    top_p: float = 0.98
-    max_new_tokens: int = 64
-    micro_batch: int = 64
+    """Cap of the truncated importance weight (sampler vs pi_old)."""
+    temperature: float = TEMPERATURE
+    """Sampling temperature of the rollouts (0 = greedy)."""
+    top_p: float = TOP_P
+    """Nucleus threshold of the rollouts, in (0, 1]."""
+    max_new_tokens: int = MAX_NEW_TOKENS
+    """Most tokens per generated response."""
+    micro_batch: int = 20
+    """Rows per forward pass (a divisor of accum_rows; the paper's 60-row intervals take 3)."""
     max_clips: int | None = None
+    """Use only the first N clips of rl.parquet (default: all)."""
     save_every: int = 20
+    """Checkpoint every N RL steps (and at the end)."""
     resume: bool = False
+    """Continue from OUT/checkpoint."""
     seed: int = 0
+    """Seed of clip sampling and rollouts."""
+    skip_invalid: bool = False
+    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
 
     @classmethod
     def presets(cls) -> dict:
-        """Named defaults for ``--preset``: ``tiny`` (CPU); without it the defaults are the paper's (Table 7)."""
-        return {"tiny": cls.tiny_preset(init=Path("SFT_MODEL_DIR"))}
+        """Named defaults for ``--preset``: ``tiny`` (CPU) and ``paper`` (Table 7, the plain defaults);
+        ``--init`` stays required."""
+        from tyro import MISSING
+        return {"tiny": cls.tiny_preset(init=MISSING), "paper": cls(init=MISSING)}
 
     @staticmethod
     def tiny_preset(**kw) -> "RLConfig":
@@ -86,8 +121,16 @@ class RLConfig:
         return train_rl(self)
 
     def __post_init__(self):
+        from admemo.cli import checks
+        checks.at_least(self, 1, "steps", "clips_per_step", "k", "accum_rows", "micro_batch", "max_new_tokens",
+                        "max_clips", "save_every")
+        checks.at_least(self, 0, "temperature", "lam", "weight_decay", "eps_low", "eps_high", "kl_coef")
+        checks.positive(self, "lr", "grad_clip", "eps", "is_cap")
+        checks.unit_open_closed(self, "top_p")
+        if not all(0 <= b < 1 for b in self.betas):
+            checks.fail("betas", "two numbers in [0, 1)", self.betas)
         if self.accum_rows % self.micro_batch:
-            raise ValueError("accum_rows must be a multiple of micro_batch")
+            raise AdmemoError(f"--accum-rows ({self.accum_rows}) must be a multiple of --micro-batch ({self.micro_batch})")
 
 
 def _rows(res, variant: str, lam: float):
@@ -116,16 +159,22 @@ def _score_chunks(model, rows, micro, temperature, grad=False):
 def train_rl(cfg: RLConfig) -> Path:
     seed_everything(cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    clips = [c for c in itertools.islice(read_clips(cfg.data / "rl.parquet"), cfg.max_clips) if c.mcq is not None]
+    report = SkipReport()
+    clips = [c for c in itertools.islice(read_clips(cfg.data / "rl.parquet", on_invalid="skip" if cfg.skip_invalid else "raise",
+                                                    report=report), cfg.max_clips) if c.mcq is not None]
     if not clips:
-        raise ValueError(f"no RL clips in {cfg.data / 'rl.parquet'}")
-    ckpt = cfg.out / "checkpoint"
-    resuming = cfg.resume and ckpt.exists()
+        raise AdmemoError(f"no RL clips with a question in {cfg.data / 'rl.parquet'}"
+                          + (f" ({report.summary()})" if report.count else ""))
+    ckpt = find_checkpoint(cfg.out) if cfg.resume else None  # also finds a swap cut short by a kill
+    resuming = ckpt is not None
     model = load_policy(ckpt if resuming else cfg.init)
     ref = load_policy(cfg.init).eval()
     for p in ref.parameters():
         p.requires_grad_(False)
-    spec = spec_for(model, cfg.memory_mode, cfg.window)
+    # the SFT model's own format (cameras, frames, bins) with this run's memory mode and window
+    spec = model.agent_spec.replace(memory_mode=cfg.memory_mode, window=cfg.window) if model.agent_spec is not None \
+        else spec_for(model, cfg.memory_mode, cfg.window)
+    stamp_model(model, spec, clips[0], "rl", cfg.out, config_to_dict(cfg))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.weight_decay)
     step = 0
     if resuming:
@@ -133,8 +182,8 @@ def train_rl(cfg: RLConfig) -> Path:
         opt.load_state_dict(st["optimizer"])
         step = st["step"]
         set_rng_state(st["rng"])
-    logger = MetricLogger(cfg.out, resume=resuming)
-    write_json(cfg.out / "rl_config.json", {k: str(v) for k, v in dataclasses.asdict(cfg).items()})
+    logger = MetricLogger(cfg.out, resume=resuming, resume_step=step)
+    save_config(cfg.out / "rl_config.json", cfg, command="train rl")
     bar = tqdm(total=cfg.steps, initial=step, desc=f"rl[{cfg.variant}/{cfg.memory_mode}]")
     while step < cfg.steps:
         t0 = time.perf_counter()
@@ -190,5 +239,7 @@ def train_rl(cfg: RLConfig) -> Path:
             save_checkpoint(cfg.out, model, opt, None, step, {"variant": cfg.variant})
     bar.close()
     logger.close()
+    if report.count:
+        log.warning("train rl: %s", report.summary())
     model.save_pretrained(cfg.out / "model")
     return cfg.out / "model"

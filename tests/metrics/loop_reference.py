@@ -1,20 +1,22 @@
-"""A straightforward per-keyframe, per-rollout Python implementation of the App. B.1 metrics.
+"""Test oracle: a straightforward per-keyframe, per-rollout Python implementation of the App. B.1 metrics.
 
-Written independently of :mod:`admemo.metrics.core` (loops, no shared kernels) to cross-check it
-in tests and to be the baseline of ``benchmarks/bench_metrics.py``. Slow; do not use for evaluation.
+Written independently of :mod:`admemo.metrics.core` and :mod:`admemo.geometry` (loops, no shared
+kernels: its own speeds, stop runs and box corners) to cross-check them in tests and to be the
+baseline of ``benchmarks/bench_metrics.py``. It lives in ``tests/`` so that ``src/`` holds one
+stop-run and one box-corner implementation. Slow; not for evaluation.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from admemo.metrics.core import MetricsConfig
 
 
 def _stop(xy, dt, cfg):
     """(start_s, end_s, to_horizon, start_pos) of the first valid stop, or None."""
+    rule = cfg.stop_rule
+    slow = (lambda v: v <= rule.v_stop_mps) if rule.inclusive else (lambda v: v < rule.v_stop_mps)
     prev = (0.0, 0.0)
     speeds = []
     for p in xy:
@@ -22,11 +24,11 @@ def _stop(xy, dt, cfg):
         prev = p
     k = 0
     while k < len(speeds):
-        if speeds[k] < cfg.v_stop_mps:
+        if slow(speeds[k]):
             e = k
-            while e < len(speeds) and speeds[e] < cfg.v_stop_mps:
+            while e < len(speeds) and slow(speeds[e]):
                 e += 1
-            if (e - k) * dt >= cfg.min_stop_s - 1e-9:
+            if (e - k) * dt >= rule.min_duration_s - 1e-9:
                 pos = (0.0, 0.0) if k == 0 else tuple(xy[k - 1])
                 return k * dt, e * dt, e == len(speeds), pos
             k = e
@@ -69,8 +71,10 @@ def reference_metrics(pred_xy, gt_xy, logp=None, dt=0.1, cfg: MetricsConfig | No
         for a, f in zip(ades, fdes):
             add("avg_ade", a); add("avg_fde", f)
         if logp is not None:
-            i = int(np.argmax(logp[n]))
-            add("ml_ade", ades[i]); add("ml_fde", fdes[i])
+            cands = [i for i in range(len(preds)) if math.isfinite(logp[n][i])]
+            if cands:  # a NaN log-prob only removes that rollout from the argmax
+                i = max(cands, key=lambda j: logp[n][j])
+                add("ml_ade", ades[i]); add("ml_fde", fdes[i])
         gh, phs = _heading(gt), [_heading(pr) for pr in preds]
         tot = 0.0
         for j in range(len(gt)):

@@ -1,0 +1,144 @@
+"""Run configs as typed JSON: write a config dataclass, read it back as the same dataclass.
+
+``config_to_dict`` writes plain JSON types (Path -> str, tuple -> list, nested dataclasses -> dicts,
+``tyro.MISSING`` is refused); ``config_from_dict`` rebuilds the dataclass from its field types
+(str -> Path, list -> tuple, dict -> nested dataclass, Literal values checked), so
+``config_from_dict(type(c), json.loads(json.dumps(config_to_dict(c)))) == c``. Unknown keys,
+wrong types and Literal values outside their choices are errors naming the key (and the file).
+The CLI's ``--config PATH`` loads a saved run config as the defaults; flags override it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import types
+import typing
+from pathlib import Path
+
+from admemo.errors import AdmemoError
+
+
+def config_to_dict(cfg) -> dict:
+    """A config dataclass as a dict of plain JSON values."""
+    return {f.name: _to_json(getattr(cfg, f.name), f"{type(cfg).__name__}.{f.name}") for f in dataclasses.fields(cfg)}
+
+
+def _to_json(v, where: str):
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return config_to_dict(v)
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, (list, tuple)):
+        return [_to_json(x, where) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _to_json(x, where) for k, x in v.items()}
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    raise AdmemoError(f"{where}: {type(v).__name__} value {v!r} has no JSON form")
+
+
+def save_config(path: Path, cfg, **extra) -> Path:
+    """Write ``cfg`` (plus ``extra`` top-level keys such as ``"command"``) atomically as JSON."""
+    path = Path(path)
+    d = {"config": config_to_dict(cfg), "config_class": f"{type(cfg).__module__}:{type(cfg).__qualname__}", **extra}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(d, indent=2))
+    os.replace(tmp, path)
+    return path
+
+
+def load_config(cls, path: Path):
+    """Read a config written by :func:`save_config` (or a bare dict of fields) as a ``cls``."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise AdmemoError(f"--config {path}: no such file") from e
+    except (OSError, ValueError) as e:
+        raise AdmemoError(f"--config {path}: not a readable JSON file ({e})") from e
+    if isinstance(d, dict) and isinstance(d.get("config"), dict):
+        saved = d.get("config_class")
+        mine = f"{cls.__module__}:{cls.__qualname__}"
+        if saved is not None and saved != mine:
+            raise AdmemoError(f"--config {path}: is a {saved} config, this command takes {mine}")
+        d = d["config"]
+    if not isinstance(d, dict):
+        raise AdmemoError(f"--config {path}: expected a JSON object of {cls.__name__} fields")
+    return config_from_dict(cls, d, str(path))
+
+
+def config_from_dict(cls, d: dict, where: str = "config"):
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        raise AdmemoError(f"{where}: unknown {cls.__name__} keys {unknown}")
+    kw = {k: _from_json(v, hints[k], f"{where}: {k}") for k, v in d.items()}
+    try:
+        return cls(**kw)
+    except TypeError as e:
+        raise AdmemoError(f"{where}: {e}") from e
+
+
+def _from_json(v, tp, where: str):
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Annotated:
+        return _from_json(v, args[0], where)
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return None
+        errors = []
+        for a in (a for a in args if a is not type(None)):
+            try:
+                return _from_json(v, a, where)
+            except AdmemoError as e:
+                errors.append(str(e))
+        raise AdmemoError(errors[0] if len(errors) == 1 else f"{where}: {v!r} matches none of {tp}")
+    if origin is typing.Literal:
+        if v not in args:
+            raise AdmemoError(f"{where}: {v!r} is not one of {list(args)}")
+        return v
+    if tp is typing.Any or tp is object:
+        return v
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(v, dict):
+            raise AdmemoError(f"{where}: expected an object of {tp.__name__} fields, got {v!r}")
+        return config_from_dict(tp, v, where)
+    if tp is Path or (isinstance(tp, type) and issubclass(tp, os.PathLike)):
+        if not isinstance(v, str):
+            raise AdmemoError(f"{where}: expected a path string, got {v!r}")
+        return Path(v)
+    if origin is tuple or tp is tuple:
+        if not isinstance(v, list):
+            raise AdmemoError(f"{where}: expected a list, got {v!r}")
+        if args and args[-1] is not Ellipsis and len(args) != len(v):
+            raise AdmemoError(f"{where}: expected {len(args)} values, got {len(v)}")
+        item = (lambda i: args[0]) if args and args[-1] is Ellipsis else (lambda i: args[i] if args else typing.Any)
+        return tuple(_from_json(x, item(i), where) for i, x in enumerate(v))
+    if origin is list or tp is list:
+        if not isinstance(v, list):
+            raise AdmemoError(f"{where}: expected a list, got {v!r}")
+        return [_from_json(x, args[0] if args else typing.Any, where) for x in v]
+    if origin is dict or tp is dict:
+        if not isinstance(v, dict):
+            raise AdmemoError(f"{where}: expected an object, got {v!r}")
+        return {k: _from_json(x, args[1] if args else typing.Any, where) for k, x in v.items()}
+    if tp is bool:
+        if not isinstance(v, bool):
+            raise AdmemoError(f"{where}: expected true/false, got {v!r}")
+        return v
+    if tp is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise AdmemoError(f"{where}: expected an integer, got {v!r}")
+        return v
+    if tp is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise AdmemoError(f"{where}: expected a number, got {v!r}")
+        return float(v)
+    if tp is str:
+        if not isinstance(v, str):
+            raise AdmemoError(f"{where}: expected a string, got {v!r}")
+        return v
+    raise AdmemoError(f"{where}: cannot read a {tp} from JSON")

@@ -1,0 +1,151 @@
+"""Measuring memory itself (issue 10 item 5): a rule-based reader of memory and memory fidelity.
+
+*Reader.* Given the memory entries a VQA prompt shows (oldest first, the last T of them, as
+:func:`admemo.agent.memory.prompt_memory` gives them) and the clip's arrival-order question, the
+reader takes each asked vehicle's arrival time from its **first** (oldest) ``"<vehicle> arrives"``
+statement in the window, at the age the prompt stamps on that entry (newest entry 0.4 s), and
+answers with the first option that is consistent with those times (ties within 0.5 s, by the
+curation's one definition :func:`admemo.curation.allway.mcq_correct`). A vehicle of the question
+with no "arrives" in the window makes it abstain (answer -1, counted wrong). On reference memory
+a vehicle "arrives" in exactly one entry, so first = newest (``curation.memory.arrival_ages``); on
+a model's own memory "first" is the choice (a repeated "arrives" is a later mistake). The reader on
+reference memory is the ceiling of what the window allows; on the model's own memory it measures
+whether that memory carries the arrival information.
+
+*Fidelity.* Per (keyframe, rollout, vehicle of the reference entry): does the model's written
+state equal the reference state (``memory_fidelity``); per (keyframe, rollout): is the written
+entry exactly the reference entry, whitespace-normalised (``memory_exact``); and the share of
+written statements about vehicles the reference does not mention (``memory_invented``). Entries are
+parsed with the one grammar parser :func:`admemo.curation.memory.parse_memory_entry` (reference
+strictly, the model's leniently: statements outside the grammar are dropped, i.e. count as wrong).
+
+Every metric is a ratio of per-clip (sum, count) pairs with a clip-level bootstrap CI
+(:mod:`admemo.metrics.bootstrap`). Not in the paper (its App. B.1 has no memory metrics).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from admemo.agent.memory import prompt_memory
+from admemo.agent.spec import AgentSpec
+from admemo.curation.allway import mcq_correct as consistent_options
+from admemo.curation.allway import question_vehicles
+from admemo.curation.memory import entry_age_s, parse_memory_entry
+from admemo.metrics.bootstrap import bootstrap_cis
+from admemo.schema.clip import MCQ, Clip
+
+ARRIVES = "arrives"
+MEMORY_KEYS = ("memory_fidelity", "memory_exact", "memory_invented", "reader_acc_own", "reader_abstain_own",
+               "reader_acc_reference")
+
+
+def first_arrival_ages(entries: list[str | None], dt_s: float = 0.4, strict: bool = False) -> dict[str, float]:
+    """Entries oldest first, as the prompt shows them -> {vehicle: age (s) of its oldest "arrives"}.
+
+    The newest entry has age ``dt_s``; None / "" entries are empty slots that keep their place in time.
+    """
+    out: dict[str, float] = {}
+    n = len(entries)
+    for i, text in enumerate(entries):
+        for name, st in parse_memory_entry(text, strict=strict).items():
+            if st == ARRIVES and name not in out:
+                out[name] = round(entry_age_s(n - i, dt_s), 6)
+    return out
+
+
+def read_answer(entries: list[str | None], mcq: MCQ, dt_s: float = 0.4, strict: bool = False) -> int:
+    """Option index the rule-based reader picks from the memory ``entries`` (oldest first), -1 = abstain.
+
+    ``strict``: raise ValueError on a statement outside the grammar (reference memory) instead of skipping it."""
+    ages = first_arrival_ages(entries, dt_s, strict)
+    names = question_vehicles(mcq.question)
+    if any(n not in ages for n in names):
+        return -1
+    ok = consistent_options(mcq.question, mcq.options, {n: -ages[n] for n in names})
+    return ok[0] if ok else -1
+
+
+@dataclass
+class EntryFidelity:
+    """Counts of one written entry against its reference entry."""
+
+    state_match: int  # reference vehicles whose written state is the reference state
+    states: int  # vehicles in the reference entry
+    exact: bool
+    invented: int  # written statements about vehicles not in the reference entry
+    written: int  # parseable written statements
+
+
+def entry_fidelity(own: str | None, reference: str) -> EntryFidelity:
+    """Compare a written memory entry (None = failed to decode) with the reference entry."""
+    ref = parse_memory_entry(reference, strict=True)
+    mine = parse_memory_entry(own, strict=False) if own else {}
+    exact = own is not None and " ".join(own.split()) == " ".join(reference.split())
+    return EntryFidelity(sum(mine.get(v) == s for v, s in ref.items()), len(ref), exact,
+                         sum(v not in ref for v in mine), len(mine))
+
+
+def clip_memory_sums(clip: Clip, own: list[list[str | None]] | None, spec: AgentSpec) -> dict[str, tuple[float, float]]:
+    """Per-clip (sum, count) of every memory metric.
+
+    own: (K rollouts) lists of the entries the model wrote at each keyframe (oldest first, None =
+    failed to decode), or None when no own memory exists (only the reference reader is computed).
+    spec: the eval's agent spec; its ``window`` is the VQA prompt's T.
+    """
+    n = len(clip.keyframes)
+    out: dict[str, tuple[float, float]] = {}
+    if own is not None:
+        if any(len(r) != n for r in own):
+            raise ValueError(f"clip {clip.clip_id!r}: own memory needs {n} entries per rollout, got {[len(r) for r in own]}")
+        f = [entry_fidelity(e, kf.memory) for r in own for e, kf in zip(r, clip.keyframes)]
+        out["memory_fidelity"] = (sum(x.state_match for x in f), sum(x.states for x in f))
+        out["memory_exact"] = (sum(x.exact for x in f), len(f))
+        out["memory_invented"] = (sum(x.invented for x in f), sum(x.written for x in f))
+    if clip.mcq is not None:
+        if own is not None:
+            ours = spec.replace(memory_mode="ours")
+            ans = [read_answer(prompt_memory(ours, clip, n, r), clip.mcq) for r in own]
+            out["reader_acc_own"] = (sum(a in clip.mcq.correct for a in ans), len(ans))
+            out["reader_abstain_own"] = (sum(a < 0 for a in ans), len(ans))
+        ref = spec.replace(memory_mode="reference", reference_kind="memory")
+        out["reader_acc_reference"] = (float(read_answer(prompt_memory(ref, clip, n), clip.mcq, strict=True) in clip.mcq.correct), 1.0)
+    return out
+
+
+def memory_report(clips: list[Clip], own: list[list[list[str | None]]] | None, spec: AgentSpec, n_boot: int = 1000,
+                  seed: int = 0) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """Memory metrics of an eval run and their bootstrap 95% CIs over clips.
+
+    clips: the evaluated clips; own: per clip, the K rollouts' written entries (:func:`own_entries`),
+    or None. Raises ValueError naming the clip when a reference entry is outside the memory grammar
+    (e.g. a dataset built before the grammar existed: rebuild it).
+    """
+    per: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in MEMORY_KEYS}
+    for c, clip in enumerate(clips):
+        try:
+            sums = clip_memory_sums(clip, None if own is None else own[c], spec)
+        except ValueError as e:
+            raise ValueError(f"memory metrics, clip {clip.clip_id!r}: {e}") from e
+        for k in MEMORY_KEYS:
+            s, n = sums.get(k, (0.0, 0.0))
+            per[k][0].append(s), per[k][1].append(n)
+    arrays = {k: (np.asarray(s, float), np.asarray(n, float)) for k, (s, n) in per.items()}
+    res = {k: float(s.sum() / n.sum()) if n.sum() > 0 else math.nan for k, (s, n) in arrays.items()}
+    cis = bootstrap_cis(arrays, n_boot, seed) if n_boot > 0 else {}
+    return res, cis
+
+
+def own_entries(res) -> list[list[list[str | None]]]:
+    """Each clip's K rollouts' written memory entries from a :class:`~admemo.rollout.engine.RolloutResult`
+    (driving records' ``memory``: the parsed memory block, None when it did not decode)."""
+    out = [[[None] * len(clip.keyframes) for _ in range(res.k)] for clip in res.clips]
+    for r in res.records:
+        if r.step >= 0:
+            if not hasattr(r, "memory"):
+                raise AttributeError("StepRecord has no 'memory' field: the engine must record each step's memory text")
+            out[r.clip][r.rollout][r.step] = r.memory
+    return out

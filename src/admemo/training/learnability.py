@@ -1,0 +1,184 @@
+"""VQA learnability check (issue 10 item 5): can the model learn to read memory at all?
+
+The same model (same tokenizer, same initial weights: a new tiny VLA, or the saved model ``init``
+such as the text-pretrained one of :mod:`admemo.training.pretrain`; same batch order, same step budget) is
+trained twice on the VQA samples of the SFT split only: once with the **reference memory** in the
+prompt and once with **no memory**. Both answer the questions of the evaluation split (greedy
+decoding by default: one answer per clip), and the paired clip bootstrap gives the difference of
+their MCQ accuracies. The check passes when reference memory is clearly above no memory: the
+lower end of the paired 95% CI of ``acc(reference) - acc(none)`` is above ``min_gain`` **and** the
+lower end of the reference row's own 95% CI is above chance (the mean over questions of
+#correct options / #options), so that a no-memory model that fails to decode cannot make a
+guessing reference model pass.
+
+A failed check means that the memory text, the tokenizer or the backbone cannot carry the answer
+at this budget, so the paper's memory rows (Table 1) cannot show anything; ``admemo reproduce``
+runs it as a stage before the full tables and says so. Also reported: the rule-based reader on the
+same prompts' reference memory (the ceiling the window allows, :mod:`admemo.eval.memory`) and the
+share of answers that decoded. Not in the paper.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from transformers import get_cosine_with_min_lr_schedule_with_warmup
+
+from admemo.agent.grammar import parse_answer
+from admemo.agent.memory import prompt_memory
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_target, vqa_prompt
+from admemo.eval.memory import read_answer
+from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
+from admemo.schema.io import read_clips
+from admemo.training.common import write_json
+from admemo.training.sft import SFTConfig, build_model, spec_for
+
+
+@dataclass
+class LearnabilityConfig:
+    """Two VQA-only trainings (reference memory vs none) with the same budget, then MCQ accuracy."""
+
+    data: Path = Path("data/allway")
+    """Dataset directory: trains on sft.parquet, answers ``eval_split``."""
+    out: Path | None = None
+    """Write ``learnability.json`` here (optional)."""
+    steps: int = 300
+    """Optimiser steps per training (the budget)."""
+    batch_size: int = 16
+    lr: float = 2e-3
+    warmup_steps: int = 20
+    min_lr_factor: float = 0.1
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    window: int = 30
+    """Memory horizon T (entries) of the reference-memory prompts."""
+    max_clips: int | None = None
+    """Training clips (first N of the SFT split)."""
+    eval_split: str = "test"
+    eval_clips: int | None = None
+    temperature: float = 0.0
+    """Answer decoding; 0 = greedy (one deterministic answer per clip)."""
+    max_new_tokens: int = 128
+    eval_batch: int = 32
+    min_gain: float = 0.0
+    """Pass when the paired CI's lower end of acc(reference) - acc(none) is above this (and reference beats chance)."""
+    n_boot: int = 1000
+    seed: int = 0
+    tiny: dict[str, int] = field(default_factory=dict)
+    """TinyVLAConfig overrides (the same for both trainings; ignored with ``init``)."""
+    init: Path | None = None
+    """Start both trainings from this saved model (e.g. ``admemo train text``'s OUT/model) instead of a
+    new tiny VLA, so the check measures the real recipe (pretrained backbone + VQA)."""
+
+    def run(self) -> dict:
+        return vqa_learnability(self)
+
+
+def _vqa_samples(spec: AgentSpec, clips) -> list[tuple]:
+    """(prompt, target text) of every clip's VQA sample, memory as ``prompt_memory`` decides for ``spec``."""
+    out = []
+    for clip in clips:
+        if clip.mcq is None:
+            continue
+        frames = ClipFrames(clip)
+        out.append((vqa_prompt(spec, clip, frames, prompt_memory(spec, clip, len(clip.keyframes))), answer_target(clip)))
+    return out
+
+
+def _build(cfg: LearnabilityConfig, clips):
+    torch.manual_seed(cfg.seed)
+    return build_model(SFTConfig(window=cfg.window, tiny=dict(cfg.tiny), init=cfg.init), clips)
+
+
+def train_vqa(cfg: LearnabilityConfig, model, samples: list[tuple]) -> list[float]:
+    """``cfg.steps`` AdamW steps of per-token NLL on the VQA answers; returns the loss per step."""
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
+    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.warmup_steps, cfg.steps, min_lr_rate=cfg.min_lr_factor)
+    targets = [model.encode_response(t) for _, t in samples]
+    bs = min(cfg.batch_size, len(samples))
+    per_epoch = max(1, len(samples) // bs)
+    losses = []
+    model.train()
+    for step in range(cfg.steps):
+        epoch, b = divmod(step, per_epoch)
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(samples))[b * bs:(b + 1) * bs]
+        logp, mask = model([samples[i][0] for i in order], [targets[i] for i in order])
+        loss = -(logp * mask).sum() / mask.sum().clamp(min=1)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+    model.eval()
+    return losses
+
+
+@torch.no_grad()
+def answer(cfg: LearnabilityConfig, model, clips, spec: AgentSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Per clip: is the model's answer correct (C,) and did it decode (C,)."""
+    samples = _vqa_samples(spec, clips)
+    qs = [c.mcq for c in clips if c.mcq is not None]
+    gen = torch.Generator().manual_seed(cfg.seed)
+    right, ok = [], []
+    for b0 in range(0, len(samples), cfg.eval_batch):
+        outs = model.generate([p for p, _ in samples[b0:b0 + cfg.eval_batch]], cfg.temperature, 1.0,
+                              cfg.max_new_tokens, STOP["vqa"], gen)
+        for q, o in zip(qs[b0:b0 + cfg.eval_batch], outs):
+            p = parse_answer(o.text, len(q.options))
+            a = ord(p.answer) - ord("A") if p.answer else -1
+            right.append(a in q.correct), ok.append(p.ok("answer"))
+    return np.array(right, float), np.array(ok, float)
+
+
+def vqa_learnability(cfg: LearnabilityConfig) -> dict:
+    """Train with reference memory and with none; MCQ accuracy of both, their paired difference, pass/fail."""
+    train = list(itertools.islice(read_clips(cfg.data / "sft.parquet"), cfg.max_clips))
+    test = [c for c in itertools.islice(read_clips(cfg.data / f"{cfg.eval_split}.parquet"), cfg.eval_clips)
+            if c.mcq is not None]
+    if not train or not test:
+        raise ValueError(f"learnability check needs SFT and {cfg.eval_split} clips with questions in {cfg.data}")
+    rows, t0 = {}, time.perf_counter()
+    for mode in ("reference", "none"):
+        model = _build(cfg, train)
+        spec = spec_for(model, mode, cfg.window, "memory")
+        losses = train_vqa(cfg, model, _vqa_samples(spec, train))
+        right, ok = answer(cfg, model, test, spec)
+        rows[mode] = dict(right=right, ok=ok, losses=losses)
+    ones = np.ones(len(test))
+    ref, none = (rows["reference"]["right"], ones), (rows["none"]["right"], ones)
+    d = paired_bootstrap(ref, none, cfg.n_boot, cfg.seed)
+    cis = bootstrap_cis({"reference": ref, "none": none}, cfg.n_boot, cfg.seed)
+    ref_spec = spec_for(model, "reference", cfg.window, "memory")
+    reader = np.mean([read_answer(prompt_memory(ref_spec, c, len(c.keyframes)), c.mcq) in c.mcq.correct for c in test])
+    chance = float(np.mean([len(c.mcq.correct) / len(c.mcq.options) for c in test]))
+    above_chance = bool(math.isfinite(cis["reference"][0]) and cis["reference"][0] > chance)
+    passed = bool(math.isfinite(d.ci[0]) and d.ci[0] > cfg.min_gain and above_chance)
+    report = {
+        "passed": passed,
+        "mcq_acc": {m: float(rows[m]["right"].mean()) for m in rows},
+        "ci95": {m: list(cis[m]) for m in rows},
+        "difference": d.to_dict(),
+        "decode_rate": {m: float(rows[m]["ok"].mean()) for m in rows},
+        "final_loss": {m: float(np.mean(rows[m]["losses"][-10:])) for m in rows},
+        "chance_acc": chance,
+        "reference_above_chance": above_chance,
+        "reader_acc_reference": float(reader),
+        "train_clips": len(train), "eval_clips": len(test), "seconds": time.perf_counter() - t0,
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+        "verdict": (f"{'PASS' if passed else 'FAIL'}: MCQ {100 * rows['reference']['right'].mean():.1f}% with reference "
+                    f"memory vs {100 * rows['none']['right'].mean():.1f}% without (paired 95% CI of the difference "
+                    f"[{100 * d.ci[0]:+.1f}, {100 * d.ci[1]:+.1f}] pp; chance {100 * chance:.1f}%)"
+                    + ("" if passed else "; the model does not clearly read memory at this budget, so the memory rows "
+                       "cannot show a memory effect")),
+    }
+    if cfg.out is not None:
+        Path(cfg.out).mkdir(parents=True, exist_ok=True)
+        write_json(Path(cfg.out) / "learnability.json", report)
+    return report
