@@ -34,6 +34,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
         "allway": "admemo.data.allway:BuildConfig",
         "stats": "admemo.data.stats:StatsCmd",
         "show": "admemo.data.stats:ShowCmd",
+        "pai": "admemo.data.pai.build:PaiConfig",
     },
     "train": {
         "sft": "admemo.training.sft:SFTConfig",
@@ -41,12 +42,15 @@ COMMANDS: dict[str, str | dict[str, str]] = {
         "text": "admemo.training.pretrain:PretrainConfig",
     },
     "eval": "admemo.eval.evaluate:EvalConfig",
+    "eval-closed-loop": "admemo.closedloop.evaluate:ClosedLoopConfig",
     "reproduce": "admemo.eval.reproduce:ReproduceConfig",
     "plot-training": "admemo.viz.curves:PlotTrainingCmd",
-    "memory": {"write": "admemo.portability.writer:MemoryWriteCmd"},
+    "viz": "admemo.viz.episode:VizCmd",
+    "memory": {"write": "admemo.portability.writer:MemoryWriteCmd", "bench": "admemo.portability.bench:BenchCmd"},
+    "portability": "admemo.portability.experiment:PortabilityConfig",
 }
 GROUP_HELP = {"data": "Build, inspect and picture datasets.", "train": "Train a model: SFT (eq. 2) or Da Capo RL."}
-GROUP_HELP["memory"] = "Plug-and-play memory: write AD-Memo memory for any frame sequence."
+GROUP_HELP["memory"] = "Plug-and-play memory: write AD-Memo memory for any frames; answer and score benchmarks with it."
 DEBUG_HINT = "rerun with --debug (or ADMEMO_DEBUG=1) for the traceback"
 
 

@@ -27,6 +27,7 @@ from admemo.cli.configfile import save_config
 from admemo.data.allway import BuildConfig, build
 from admemo.defaults import WINDOW
 from admemo.eval.evaluate import EvalConfig, evaluate
+from admemo.eval.memory import MEMORY_KEYS
 from admemo.metrics.table import markdown_table
 from admemo.training.common import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
@@ -72,6 +73,9 @@ RL_ROWS = (("No mem. (SFT+Da Capo)", "none", "dacapo"), ("CoT mem. (SFT+Da Capo)
            ("AD-Memo (Ours)", "ours", "dacapo"))
 ABLATION_ROWS = (("Da Capo (Ours)", "dacapo"), ("Capo (no std)", "capo"), ("Capo + const. scaling", "capo_const"),
                  ("GRPO (traj-level reward)", "grpo_traj"))
+ROW_TAGS = {**{n: f"sft_{t}_{m}" for n, t, m, _ in SFT_ROWS}, **{n: f"rl_{m}_{v}" for n, m, v in RL_ROWS},
+            **{n: f"rl_ours_{v}" for n, v in ABLATION_ROWS[1:]}}
+"""Row name -> its eval directory under OUT/eval."""
 TABLE1_KEYS = ["min_ade", "avg_ade", "ml_ade", "stop_sr", "go_sr", "d_pos", "d_dur", "roll", "mcq_acc"]
 
 
@@ -248,19 +252,52 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     table1 = markdown_table({n: results[n] for n in t1_rows}, TABLE1_KEYS, {n: cis[n] for n in t1_rows})
     abl_names = {"Da Capo (Ours)": "AD-Memo (Ours)", **{n: n for n, _ in ABLATION_ROWS[1:]}, "AD-Memo (SFT only)": "AD-Memo (SFT only)"}
     table2 = markdown_table({k: results[v] for k, v in abl_names.items()}, TABLE1_KEYS, {k: cis[v] for k, v in abl_names.items()})
+    memory = markdown_table({n: results[n] for n in MEMORY_ROWS if n in results}, list(MEMORY_KEYS),
+                            {n: cis[n] for n in MEMORY_ROWS if n in cis})
+    claims = claims_table(out, seed=cfg.seed)
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
     _figures(out, rl_runs, hz, p.horizons, data)
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
           f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n"
-          f"## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
+          f"## Claims: paired differences on the same test clips\n\n{claims}\n\n"
+          f"## Memory itself (fidelity of the written memory; rule-based reader on own / reference memory)\n\n"
+          f"{memory}\n\n## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
     (out / "tables.md").write_text(md)
     write_json(out / "results.json", {"results": results, "ci95": cis, "stage_seconds": times, "horizon": hz,
                                       "horizons": list(p.horizons), "wall_seconds": wall})
     print(md)
     return results
+
+
+CLAIMS = (  # (row a, row b, metrics): each claim compares two rows of Table 1 / 2 on the same test clips
+    ("AD-Memo (SFT+ref. mem)", "No mem. (SFT only)", ("mcq_acc",)),                    # C3
+    ("AD-Memo (SFT only)", "No mem. (SFT only)", ("mcq_acc", "avg_ade", "go_sr")),     # C1 (SFT), C2
+    ("AD-Memo (Ours)", "No mem. (SFT+Da Capo)", ("mcq_acc", "avg_ade", "go_sr")),      # C1 (RL), C2
+    ("AD-Memo (Ours)", "AD-Memo (SFT only)", ("avg_ade", "mcq_acc")),                  # does Da Capo help?
+    ("AD-Memo (Ours)", "GRPO (traj-level reward)", ("avg_ade", "mcq_acc")),            # Table 2
+    ("AD-Memo (Ours)", "Capo (no std)", ("avg_ade", "mcq_acc")),
+)
+MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)", "CoT mem. (SFT only)")
+
+
+def claims_table(out: Path, n_boot: int = 1000, seed: int = 0) -> str:
+    """The paired-bootstrap table of :data:`CLAIMS` from the rows' ``predictions.npz`` (issue 10 item 6)."""
+    from admemo.metrics.bootstrap import align_clips, difference_table
+    from admemo.metrics.predictions import clip_metric_sums, load_predictions
+    from admemo.metrics.table import RATE_KEYS
+
+    names = {n for a, b, _ in CLAIMS for n in (a, b)}
+    sums = {n: clip_metric_sums(load_predictions(out / "eval" / ROW_TAGS[n] / "predictions.npz")) for n in names}
+    rows: dict[str, dict] = {n: {} for n in names}
+    for m in {m for _, _, ms in CLAIMS for m in ms}:
+        have = [n for n in names if m in sums[n]]
+        for n, pair in zip(have, align_clips(*(sums[n][m] for n in have))):
+            rows[n][m] = pair
+    parts = [difference_table(rows, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in CLAIMS]
+    return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
 
 
 def _figures(out: Path, rl_runs: dict, hz: dict, horizons, data: Path) -> None:

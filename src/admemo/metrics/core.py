@@ -38,7 +38,9 @@ class MetricsConfig:
     eps_stop_s: float = 0.7
     """Stop SR window: t_gt - 2 eps <= t_pred <= t_gt + eps."""
     eps_early_s: float = 0.7
+    """Go SR window, early side (s): t_go_pred >= t_go_gt - eps_early."""
     eps_late_s: float = 0.7
+    """Go SR window, late side (s): t_go_pred <= t_go_gt + eps_late."""
     box_lwh_m: tuple[float, float, float] = (4.8, 2.0, 1.7)
     """Ego box for the corner distance (length, width, height)."""
 

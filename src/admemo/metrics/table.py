@@ -10,7 +10,13 @@ COLUMNS = [  # key, header, is a rate (shown in %)
     ("corner", "Corner ↓", False), ("stop_sr", "Stop SR ↑", True), ("go_sr", "Go SR ↑", True),
     ("d_pos", "Δpos ↓", False), ("d_dur", "Δdur ↓", False), ("roll", "Roll ↓", True),
     ("mcq_acc", "MCQ Acc. ↑", True), ("decode_rate", "Decode ↑", True),
+    # memory itself (admemo.eval.memory; not in the paper)
+    ("memory_fidelity", "Mem. fidelity ↑", True), ("memory_exact", "Mem. exact ↑", True),
+    ("memory_invented", "Mem. invented ↓", True), ("reader_acc_own", "Reader (own mem.) ↑", True),
+    ("reader_acc_reference", "Reader (ref. mem.) ↑", True),
 ]
+RATE_KEYS = frozenset(k for k, _, rate in COLUMNS if rate)
+"""Metrics shown in % (differences of them in percentage points)."""
 
 
 def fmt(v: float, rate: bool, ci: tuple[float, float] | None = None) -> str:

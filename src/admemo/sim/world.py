@@ -50,6 +50,7 @@ class WorldConfig:
     later_s: tuple[float, float] = (1.2, 2.0)
     """How much later (s) a 'later' vehicle arrives (it must stop within 1 s of the ego's stop end)."""
     tie_offset_s: float = 0.3
+    """A 'within' vehicle arrives at most this far (s) from the ego's arrival."""
     n_background_probs: tuple[float, ...] = (0.5, 0.35, 0.15)
     """Probabilities of 0, 1, 2 background vehicles (on free approaches)."""
     background_s: tuple[float, float] = (5.0, 9.0)
@@ -57,11 +58,17 @@ class WorldConfig:
     queue_prob: float = 0.1
     """Chance that an extra vehicle queues behind another one (not in the ego's lane)."""
     cruise_mps: tuple[float, float] = (7.0, 12.0)
+    """Cruise (desired) speed range, m/s."""
     dwell_s: tuple[float, float] = (0.5, 1.5)
+    """Minimum standstill at the line before a vehicle may be granted the right of way, s."""
     reaction_s: tuple[float, float] = (0.3, 0.8)
+    """Delay between being granted the right of way and moving off, s."""
     comfort_decel: tuple[float, float] = (1.5, 2.8)
+    """Braking deceleration of the approach to the line, m/s^2."""
     max_accel: tuple[float, float] = (2.0, 3.0)
+    """Maximum acceleration (IDM a), m/s^2."""
     tie_s: float = 0.5
+    """Arrivals within this many seconds of the earliest are a tie (yield to the right)."""
     end_after_ego_go_s: tuple[float, float] = (0.4, 1.6)
     """The clip (its VQA frame) ends this long after the ego departs ..."""
     end_after_arrival_s: float = 0.8
@@ -69,6 +76,7 @@ class WorldConfig:
     lead_in_s: tuple[float, float] = (2.5, 4.0)
     """The clip starts this long before the first arrival of the ego or an asked vehicle."""
     max_sim_s: float = 90.0
+    """Simulation time limit per scenario, s (a scenario that does not finish is skipped)."""
     cameras: tuple[str, ...] = ("camera_front_wide_120fov", "camera_cross_left_120fov", "camera_cross_right_120fov")
     """Rig cameras to render (sim.camera.RIG; the first is clip.cameras[0])."""
     side_frames: int = 1

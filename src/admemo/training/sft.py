@@ -33,6 +33,7 @@ from admemo.cli.configfile import config_to_dict, save_config
 from admemo.defaults import WINDOW
 from admemo.errors import AdmemoError
 from admemo.models.registry import stamp_model
+from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.schema.io import SkipReport, read_clips
 from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
                                     seed_everything, set_rng_state)
@@ -57,6 +58,12 @@ class SFTConfig:
     """Backend of a new model (hf needs --init pointing at a local model directory)."""
     window: int = WINDOW
     """Memory horizon T (entries)."""
+    cameras: tuple[str, ...] | None = None
+    """Cameras the agent sees, by name (prompt frames are camera-major in this order). None: every camera
+    of the data, in the clip's order (the embedded world: front-wide, cross-left, cross-right)."""
+    frames_per_camera: tuple[int, ...] | None = None
+    """Frames per camera and keyframe (t0-(n-1)*0.1 s ... t0), one count per camera. None: what the data
+    declares in ``clip.meta["frames_per_camera"]``, else 4 (App. B.3's four frames)."""
     epochs: float = 2.0
     """Passes over the SFT samples (> 0; fractions allowed)."""
     batch_size: int = 128
@@ -150,6 +157,22 @@ def spec_for(model, memory_mode: str, window: int, reference_kind: str = "memory
     return AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride, memory_mode, window, reference_kind)
 
 
+def data_cameras(clip, cameras: tuple[str, ...] | None = None,
+                 frames_per_camera: tuple[int, ...] | None = None) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """The cameras a model trained on ``clip``'s data sees and their frame counts (see SFTConfig)."""
+    names = tuple(cameras) if cameras else tuple(c.name for c in clip.cameras)
+    known = {c.name for c in clip.cameras}
+    missing = [n for n in names if n not in known]
+    if missing:
+        raise AdmemoError(f"clip {clip.clip_id!r} has no camera {missing[0]!r} (cameras: {sorted(known)})")
+    if frames_per_camera is not None:
+        if len(frames_per_camera) != len(names):
+            raise AdmemoError(f"--frames-per-camera has {len(frames_per_camera)} counts for {len(names)} cameras")
+        return names, tuple(int(n) for n in frames_per_camera)
+    declared = clip.meta.get("frames_per_camera", {}) or {}
+    return names, tuple(int(declared.get(n, FRAMES_PER_KEYFRAME)) for n in names)
+
+
 def train_sft(cfg: SFTConfig) -> Path:
     rank, world = _dist()
     seed_everything(cfg.seed)
@@ -165,7 +188,13 @@ def train_sft(cfg: SFTConfig) -> Path:
     if resuming:
         cfg = dataclasses.replace(cfg, init=ckpt)
     model = build_model(cfg, clips)
-    spec = spec_for(model, cfg.memory_mode, cfg.window)
+    prior = getattr(model, "agent_spec", None)
+    if cfg.cameras is None and prior is not None and prior.cameras is not None:
+        # a saved model (a resume, or --init from a trained model) keeps the cameras it was trained with
+        cams, fpc = tuple(prior.cameras), prior.camera_counts(len(prior.cameras))
+    else:
+        cams, fpc = data_cameras(clips[0], cfg.cameras, cfg.frames_per_camera)
+    spec = spec_for(model, cfg.memory_mode, cfg.window).replace(cameras=list(cams), frames_per_camera=list(fpc))
     stamp_model(model, spec, clips[0], "sft", cfg.out, config_to_dict(run_cfg))
     dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
     model.to(dev)
