@@ -15,7 +15,11 @@ def test_reduced_reproduce(tmp_path):
     ov = dict(clips=10, window=8, horizons=(2,), horizon_clips=1,
               sft=dict(epochs=1.0, max_steps=3, tiny=SMALL, batch_size=8),
               rl=dict(steps=1, clips_per_step=2, k=2, max_new_tokens=10, accum_rows=64, micro_batch=32),
-              eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20))
+              eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20),
+              pretrain=dict(steps=3, batch_size=2, corpus_episodes=20, eval_questions=4, warmup_steps=1),
+              learnability=dict(steps=2, batch_size=2, eval_clips=2, max_new_tokens=8, n_boot=20),
+              closed_loop=dict(max_clips=1, bootstrap=10, max_new_tokens=10),
+              portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8))
     out = tmp_path / "r"
     res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
@@ -23,6 +27,10 @@ def test_reduced_reproduce(tmp_path):
     assert len(res) == 11  # 5 SFT rows, 3 RL rows, 3 ablation rows
     tables = (out / "tables.md").read_text()
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" in tables and "Decode" in tables
+    for section in ("VQA learnability check", "Text-only pretraining", "Closed loop", "Portability",
+                    "Claims: paired differences", "Memory itself"):
+        assert section in tables, section
+    assert (out / "sft_ours" / "model" / "admemo_model.json").exists() and (out / "text" / "model").exists()
     # resume: every stage is skipped and the results are the same
     again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
     assert json.dumps(again, sort_keys=True) == json.dumps(res, sort_keys=True)

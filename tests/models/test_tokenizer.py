@@ -30,13 +30,17 @@ def test_words_are_reusable_pieces():
     q = c.encode("2. left car arrives at the crossing")
     assert c.encode(" left car arrives")[0] in mem and set(c.encode(" left car arrives")) <= set(q)
     assert all(" " not in p[1:] for p in c.tok.get_vocab())  # no piece crosses a word boundary
-    assert c.vocab_size < 300  # small: words + sub-pieces + specials + 16 trajectory tokens
+    assert c.vocab_size < 400  # small: words + age stamps + numbers + sub-pieces + specials + 16 trajectory tokens
 
 
-def test_digits_are_single_tokens():
+def test_age_stamps_are_single_tokens_and_numbers_stay_apart_from_words():
     c = _codec()
-    assert _pieces(c, "[-12.4s]") == ["[-", "1", "2", ".", "4", "s", "]"]
-    assert _pieces(c, " 3.7 seconds") == [" 3", ".", "7", " seconds"]
+    assert _pieces(c, "[-12.4s]") == ["[-12.4s]"]  # a stamp of the corpus: one token
+    assert _pieces(c, "[-1.2s] left car arrives") == ["[-1.2s]", " left", " car", " arrives"]
+    p = _pieces(c, " 3.7 seconds")  # a number is its own piece (maybe split, never merged with a word)
+    assert "".join(p[:-1]) == " 3.7" and p[-1] == " seconds"
+    rare = "[-99.9s] ego waits"  # not in the corpus: still encodes, in several pieces, and round-trips
+    assert len(c.encode("[-99.9s]")) > 1 and c.decode(c.encode(rare)) == rare
 
 
 def test_specials_and_trajectory_tokens_atomic_roundtrip():

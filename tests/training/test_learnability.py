@@ -1,5 +1,7 @@
 import json
 
+import torch
+
 from admemo.training.learnability import LearnabilityConfig, vqa_learnability
 
 TINY = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
@@ -23,3 +25,26 @@ def test_learnability_mechanics(tiny_data, tmp_path):
     assert 0.0 < r["chance_acc"] < 1.0
     assert json.loads((tmp_path / "learnability.json").read_text())["passed"] == r["passed"]
     assert 0.0 <= r["reader_acc_reference"] <= 1.0
+
+
+def test_learnability_starts_both_rows_from_init(tiny_data, tmp_path, monkeypatch):
+    """With ``init`` (a text-pretrained model) both trainings start from those weights and that tokenizer."""
+    import admemo.training.learnability as L
+    from admemo.models.loading import load_policy
+    from admemo.training.pretrain import PretrainConfig
+    init = PretrainConfig(out=tmp_path / "text", steps=2, batch_size=2, warmup_steps=1, keyframes=(4, 6),
+                          corpus_episodes=40, eval_questions=0, tiny=TINY).run()
+    ref = load_policy(init).state_dict()
+    built = []
+    real_build = L._build
+
+    def spy(cfg, clips):
+        m = real_build(cfg, clips)
+        built.append({k: v.clone() for k, v in m.state_dict().items()})
+        return m
+    monkeypatch.setattr(L, "_build", spy)
+    r = vqa_learnability(LearnabilityConfig(data=tiny_data, steps=1, batch_size=2, warmup_steps=1, max_new_tokens=4,
+                                            n_boot=50, init=init))
+    assert len(built) == 2 and r["config"]["init"] == str(init)
+    for sd in built:
+        assert sd.keys() == ref.keys() and all(torch.equal(sd[k], ref[k]) for k in ref)

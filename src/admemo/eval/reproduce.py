@@ -55,15 +55,39 @@ class Preset:
     """Test clips per ablation point."""
     window: int
     """Memory horizon T of training and of the main evaluation."""
+    pretrain: dict | None = None
+    """PretrainConfig overrides of the text-only pretraining stage (``admemo train text``) whose model every
+    SFT row starts from; None: no pretraining (SFT starts from a new tiny VLA)."""
+    learnability: dict | None = None
+    """LearnabilityConfig overrides of the VQA learnability check (reference memory vs none, same budget),
+    run before the tables; None: not run."""
+    closed_loop: dict | None = None
+    """Closed-loop stage (ClosedLoopConfig fields shared by its rows, e.g. max_clips); None: not run."""
+    portability: dict | None = None
+    """PortabilityConfig overrides of the Table 4 analogue (a text-only answerer with / without the memory that
+    AD-Memo (Ours) writes; starts from the text-pretrained model when there is one); None: not run."""
 
 
 PRESETS = {
-    "quick": Preset(clips=100, sft=dict(epochs=4.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
+    # CPU, <= 15 min on 2 cores: every row of Tables 1-2, the learnability check (which fails at this budget: the
+    # tiny model trained from scratch on one question per clip does not read memory; docs/training.md) and the
+    # closed loop on a few clips. No text pretraining (5-10 min of one core on its own).
+    "quick": Preset(clips=100, sft=dict(epochs=3.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
-                    horizons=(2, 8, 30), horizon_clips=4, window=30),
+                    horizons=(2, 8, 20), horizon_clips=4, window=20,
+                    learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
+                    closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
+    # CPU, about an hour on 2 cores (not yet measured end to end): text pretraining first (admemo train text), then
+    # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
+    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL), rl=dict(steps=10, clips_per_step=6, k=6),
+                       eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
+                       horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
+                       pretrain=dict(steps=2500), learnability=dict(steps=300, eval_clips=60),
+                       closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
-                   horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=WINDOW),
+                   horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=WINDOW,
+                   learnability=dict(steps=300), closed_loop=dict(bootstrap=1000)),
 }
 
 SFT_ROWS = (("No mem. (SFT only)", "none", "none", "memory"), ("CoT mem. (SFT only)", "cot", "cot", "memory"),
@@ -83,8 +107,9 @@ TABLE1_KEYS = ["min_ade", "avg_ade", "ml_ade", "stop_sr", "go_sr", "d_pos", "d_d
 class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
-    preset: Literal["quick", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, about 12 min on 2 cores) or full (GPU)."""
+    preset: Literal["quick", "standard", "full"] = "quick"
+    """Scale of the run (values listed above): quick (CPU, <= 15 min on 2 cores), standard (CPU, about an hour;
+    adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
     seed: int = 0
@@ -188,7 +213,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     (out / "stages" / "FAILED").unlink(missing_ok=True)
     t_start = time.perf_counter()
     times: dict[str, float] = {}
-    tiny = cfg.preset == "quick" or "tiny" in p.sft
+    tiny = cfg.preset in ("quick", "standard") or "tiny" in p.sft
     _stage(out, "data", lambda: build(BuildConfig(out=data, clips=p.clips, seed=cfg.seed, workers=cfg.workers)), times)
     mk_sft = SFTConfig.tiny_preset if tiny else SFTConfig
     mk_rl = RLConfig.tiny_preset if tiny else RLConfig
@@ -201,10 +226,24 @@ def reproduce(cfg: ReproduceConfig) -> dict:
             model=model_dir, data=data, out=o, memory_mode=mode, reference_kind=ref_kind, horizon=horizon, seed=cfg.seed,
             name=tag, skip_invalid=cfg.skip_invalid, **{**p.eval, **kw})))
 
+    sft_deps, sft_init = [], {}
+    if p.pretrain is not None:  # text-only pretraining (issue 10 item 4): every SFT row starts from its model
+        from admemo.training.pretrain import PretrainConfig, pretrain_text
+        tiny_kw = {"tiny": p.sft["tiny"]} if "tiny" in p.sft else {}
+        stages["text"] = ([], lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
+                                                                   **{**tiny_kw, **p.pretrain})))
+        sft_deps, sft_init = ["text"], {"init": out / "text" / "model"}
+    if p.learnability is not None:  # can the backbone read memory at all? (issue 10 item 5)
+        from admemo.training.learnability import LearnabilityConfig
+        learn_kw = dict(sft_init)
+        if not sft_init and "tiny" in p.sft:
+            learn_kw["tiny"] = p.sft["tiny"]
+        stages["learnability"] = (list(sft_deps), lambda: LearnabilityConfig(
+            data=data, out=out / "learnability", window=p.window, seed=cfg.seed, **{**learn_kw, **p.learnability}).run())
     for mode in ("none", "cot", "ours"):
-        stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(data=data, out=out / f"sft_{mode}", memory_mode=mode,
-                                                                       seed=cfg.seed, window=p.window,
-                                                                       skip_invalid=cfg.skip_invalid, **p.sft)))
+        stages[f"sft_{mode}"] = (list(sft_deps), lambda mode=mode: train_sft(mk_sft(
+            data=data, out=out / f"sft_{mode}", memory_mode=mode, seed=cfg.seed, window=p.window,
+            skip_invalid=cfg.skip_invalid, **{**p.sft, **sft_init})))
     for name, trained, mode, ref_kind in SFT_ROWS:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     rl_runs = {}
@@ -219,10 +258,17 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         for T in p.horizons:
             ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
                      max_clips=p.horizon_clips, bootstrap=0)
-    lane_a = ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
+    if p.portability is not None:  # issue 13: is AD-Memo's memory useful to another model?
+        from admemo.portability.experiment import PortabilityConfig
+        stages["portability"] = (["rl_ours_dacapo"] + sft_deps, lambda: PortabilityConfig(
+            data=data, out=out / "portability", window=p.window, memory_model=out / "rl_ours_dacapo" / "model",
+            seed=cfg.seed, **{**sft_init, **p.portability}).run())
+    if p.closed_loop is not None:  # issue 12: the agent drives, the others react
+        stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
+    lane_a = (["text"] if "text" in stages else []) + ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
               "rl_ours_capo", "eval_rl_ours_capo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + \
-             [f"eval_horizon_ours_T{T}" for T in p.horizons]
-    lane_b = [n for n in stages if n not in lane_a]
+             [f"eval_horizon_ours_T{T}" for T in p.horizons] + (["portability"] if "portability" in stages else [])
+    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
     order = lane_a + lane_b
     if cfg.lanes > 1:  # two processes, one thread each: small models use 2 cores better this way
         ctx = mp.get_context("fork")
@@ -255,13 +301,27 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     memory = markdown_table({n: results[n] for n in MEMORY_ROWS if n in results}, list(MEMORY_KEYS),
                             {n: cis[n] for n in MEMORY_ROWS if n in cis})
     claims = claims_table(out, seed=cfg.seed)
+    extra = ""
+    if p.learnability is not None:
+        lr = json.loads((out / "learnability" / "learnability.json").read_text())
+        extra += (f"## VQA learnability check (reference memory vs no memory, same budget, {lr['train_clips']} "
+                  f"training clips, {lr['eval_clips']} test questions)\n\n**{lr['verdict']}**; rule-based reader on the "
+                  f"same reference memory: {100 * lr['reader_acc_reference']:.1f}%.\n\n")
+    if p.pretrain is not None:
+        pr = json.loads((out / "text" / "pretrain_report.json").read_text())
+        extra += f"## Text-only pretraining\n\n{_pretrain_line(pr)}\n\n"
+    if p.closed_loop is not None:
+        extra += (out / "closed_loop" / "closed_loop.md").read_text() + "\n\n"
+    if p.portability is not None:
+        extra += ("## Portability (Table 4 analogue: a text-only answerer given AD-Memo's own memory vs none)\n\n"
+                  + (out / "portability" / "portability.md").read_text() + "\n\n")
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
     _figures(out, rl_runs, hz, p.horizons, data)
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
           f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n"
-          f"## Claims: paired differences on the same test clips\n\n{claims}\n\n"
+          f"{extra}## Claims: paired differences on the same test clips\n\n{claims}\n\n"
           f"## Memory itself (fidelity of the written memory; rule-based reader on own / reference memory)\n\n"
           f"{memory}\n\n## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
@@ -270,6 +330,34 @@ def reproduce(cfg: ReproduceConfig) -> dict:
                                       "horizons": list(p.horizons), "wall_seconds": wall})
     print(md)
     return results
+
+
+def _pretrain_line(report: dict) -> str:
+    """One line of the text-pretraining report (held-out generated questions)."""
+    acc = report.get("heldout_mcq_acc", report.get("mcq_acc"))
+    parts = [f"{k}: {v}" for k, v in report.items() if k in ("steps", "seconds", "final_loss", "chance_acc")]
+    return (f"held-out generated questions, greedy MCQ accuracy {100 * acc:.1f}%" if isinstance(acc, (int, float)) else
+            "report: " + json.dumps(report)[:300]) + ("; " + ", ".join(parts) if parts else "")
+
+
+def _closed_loop(out: Path, data: Path, p: Preset, cfg: ReproduceConfig) -> None:
+    """The closed-loop table (issue 12) for the Da Capo models, and one watchable episode (mp4 + Rerun)."""
+    from admemo.closedloop.evaluate import closed_loop_table
+    rows = {"No mem.": {"model": out / "rl_none_dacapo" / "model"},
+            "CoT-as-mem.": {"model": out / "rl_cot_dacapo" / "model"},
+            "AD-Memo": {"model": out / "rl_ours_dacapo" / "model"},
+            "AD-Memo + ref. mem.": {"model": out / "rl_ours_dacapo" / "model", "memory_mode": "reference"}}
+    closed_loop_table(rows, data, out / "closed_loop", baseline="No mem.", seed=cfg.seed, **p.closed_loop)
+    try:  # an example episode a person can watch; the table stands without it (PyAV / rerun-sdk are extras)
+        from admemo.viz.episode import load_track, write_mp4, write_rrd
+        eps = sorted((out / "closed_loop" / "ad-memo" / "episodes").glob("*.json"))
+        if eps:
+            track = load_track(eps[0])
+            write_mp4(track, out / "episode.mp4")
+            write_rrd(track, out / "episode.rrd")
+    except ImportError as e:
+        import logging
+        logging.getLogger(__name__).warning(f"example episode video skipped: {e}")
 
 
 CLAIMS = (  # (row a, row b, metrics): each claim compares two rows of Table 1 / 2 on the same test clips

@@ -209,7 +209,9 @@ def build_pai(cfg: PaiConfig) -> dict:
     results = []
     try:
         if cfg.workers > 1 and len(jobs) > 1:
-            ctx = mp.get_context("fork")
+            # spawn, not fork: a forked child can deadlock on locks that pyarrow's / PyAV's thread pools held in
+            # the parent at fork time (seen in the test suite)
+            ctx = mp.get_context("spawn")
             q = ctx.Queue()
             with ctx.Pool(min(cfg.workers, len(jobs)), initializer=_init_worker, initargs=(q,)) as pool:
                 it = pool.imap(_shard, jobs)

@@ -1,17 +1,23 @@
 """Tokenizer of the tiny VLA, trained locally with ``tokenizers`` on the data's text.
 
-A BPE whose merges never cross a word boundary: a regex pre-tokenizer (GPT-2 style) cuts text into
-words with their leading space (" left", " car", " arrives"), runs of punctuation ("[-", "]", "."),
-single digits and whitespace, and BPE merges only inside those pieces. So vehicle names, states and
-numbers are reusable pieces shared by memory, questions and rationales: the memory's "left car"
-and the question's "2. left car arrives" contain the same " left" / " car" tokens, and "-5.2s" is
-"-", "5", ".", "2", "s" (each digit its own token, so ages and times are compositional). On the
-templated all-way-stop language almost every word becomes one token, the vocabulary stays small
-(a few hundred pieces) and a memory entry costs roughly its word count plus punctuation.
+A BPE whose merges never cross a word boundary: a regex pre-tokenizer (GPT-2 style, :data:`PIECES`)
+cuts text into memory age stamps (``[-5.2s]``), words with their leading space (" left", " car",
+" arrives"), numbers with their leading space (" 0.5", " 3"), runs of punctuation ("]", ".", ";")
+and whitespace, and BPE merges only inside those pieces. So vehicle names, states and numbers are
+reusable pieces shared by memory, questions and rationales: the memory's "left car" and the
+question's "2. left car arrives" contain the same " left" / " car" tokens. An age stamp that occurs
+in the corpus (at least ``min_frequency`` times) is ONE token: the rationale's "[-5.2s] left car
+arrives" copies the stamp of the memory line as one token, and comparing two ages compares two
+token embeddings. Rarer stamps and numbers split into smaller pieces (down to characters), so any
+text still encodes. On the templated all-way-stop language almost every word becomes one token, the
+vocabulary stays small (a few hundred pieces) and a memory entry costs about its word count plus
+punctuation and one stamp.
 
-Departure from the previous version (phrase-level BPE, whole sentences as single tokens): prompts
-are about 3x longer in tokens; the tiny model's ``max_positions`` must cover the longest prompt
-(measured in the H5b report).
+Choice measured by H7 (issue 10 item 4, docs/training.md): with stamps as single tokens the tiny
+decoder learns to copy ages from memory and answer from them (text-only pretraining,
+:mod:`admemo.training.pretrain`); with one token per digit ("[-", "5", ".", "2", "s", "]") prompts
+are ~1.5x longer and the same budget learns less (numbers in the H7 report). Departure from the
+phrase-level BPE before issue 10 (whole sentences as single tokens).
 
 The grammar's special tokens and the trajectory tokens ``<i0>..<iN-1>`` are atomic added tokens
 (never split, never merged); decoding concatenates pieces (Fuse), so decode(encode(x)) == x for
@@ -29,8 +35,9 @@ from admemo.agent.grammar import SPECIAL_TOKENS, traj_token
 PAD, BOS, EOS, UNK = "<|pad|>", "<|bos|>", "<|eos|>", "<|unk|>"
 
 
-PIECES = r" ?[A-Za-z]+| ?[0-9]| ?[^\sA-Za-z0-9]+|\s+(?!\S)|\s+"
-"""Pre-tokenizer pieces: a word with its leading space, one digit, a run of punctuation, whitespace."""
+PIECES = r"\[-\d+(?:\.\d+)?s\]| ?[A-Za-z]+| ?\d+(?:\.\d+)?| ?[^\sA-Za-z0-9]+|\s+(?!\S)|\s+"
+"""Pre-tokenizer pieces: an age stamp ``[-5.2s]``, a word with its leading space, a number (``3``,
+``0.5``) with its leading space, a run of punctuation, whitespace."""
 
 
 def build_tokenizer(corpus: Iterable[str], n_bins: int, vocab_size: int = 3000, min_frequency: int = 3) -> Tokenizer:

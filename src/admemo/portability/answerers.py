@@ -1,0 +1,198 @@
+"""Answerers behind one interface: (final frame(s), optional memory, question, options) -> Answer.
+
+    a.answer(frames, memory, question, options) -> Answer(letter, text, raw, error)
+
+frames: (F, H, W, 3) uint8 or None; memory: entries oldest first (str, or None = an empty slot),
+as a memory file or a rollout has them, or None for "no memory"; options: the MCQ options, or None
+for a free-form question (LingoQA). ``letter`` is the option letter (None: not parseable / not
+MCQ), ``text`` the answer text, ``raw`` the model's whole reply, ``error`` a failure reason (the
+answer then counts as wrong and as a failure).
+
+Kinds:
+- ``rule``: the rule-based memory reader (:func:`admemo.eval.memory.read_answer`) on the memory
+  alone: the ceiling of what the memory carries (all-way-stop arrival-order questions only).
+- ``text``: an admemo model in VQA mode that sees memory and question and **no image** (its
+  prompt is :func:`admemo.agent.prompts.build_vqa` with zero frames, ``PromptInput(images=None)``).
+- ``hf``: a local Hugging Face VLM directory (Auto classes via
+  :meth:`admemo.models.hf.modeling_hf.HFVLA.from_base`), prompted with :func:`answer_prompt`
+  (through the tokenizer's chat template when it has one).
+- ``openai``: any OpenAI-compatible endpoint (:mod:`admemo.portability.openai_answerer`).
+
+Answerers decode greedily (temperature 0) by default: an answerer is measured, not explored.
+Memory shown to external answerers is rendered exactly like the agent's prompt memory block
+(:func:`admemo.agent.grammar.render_memory_block`: newest first, ``[-0.4s] text``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+from admemo.agent.grammar import render_memory_block
+from admemo.defaults import WINDOW
+from admemo.schema.clip import MCQ
+
+
+@dataclass
+class Answer:
+    letter: str | None
+    text: str
+    raw: str
+    error: str | None = None
+
+    def index(self) -> int | None:
+        return ord(self.letter) - ord("A") if self.letter else None
+
+
+_KEYWORD = re.compile(r"(?i:answer|option|choice)\s*(?i:is|:)?\s*[:\-]?\s*\(?\**([A-Z])\b")
+_LEADING = re.compile(r"^[\s*(\[]*([A-Z])(?:[).:,\]*]|$)")
+_STANDALONE = re.compile(r"(?<![A-Za-z'])([A-Z])(?![A-Za-z'])")
+
+
+def extract_letter(text: str, n_options: int) -> str | None:
+    """The option letter in a free-text reply, or None. The rule (the common MCQ-benchmark regex rule):
+
+    1. the **last** "answer / option / choice [is|:] X" (case-insensitive keyword, X a capital letter:
+       "the answer is a car" is no answer);
+    2. else a reply that **starts** with a valid letter followed by punctuation or nothing: "B", "B.",
+       "(B)", "B) ...", "**B**" (not "A or B");
+    3. else the letter if exactly one distinct valid standalone capital letter occurs in the reply;
+    4. else None. A letter beyond the options (``n_options``) is no answer (None).
+    """
+    if not isinstance(text, str):
+        return None
+    valid = {chr(ord("A") + i) for i in range(n_options)}
+    m = _KEYWORD.findall(text)
+    if m:
+        c = m[-1]
+        return c if c in valid else None
+    m = _LEADING.match(text.strip())
+    if m and m.group(1) in valid:
+        return m.group(1)
+    found = {c for c in _STANDALONE.findall(text) if c in valid and c != "I"}  # "I" the pronoun
+    return found.pop() if len(found) == 1 else None
+
+
+def answer_prompt(memory: list[str | None] | None, question: str, options=None, window: int = WINDOW) -> str:
+    """The text an external answerer gets (its frames travel separately)."""
+    parts = []
+    if memory is not None:
+        block = render_memory_block(list(memory), window=window)
+        parts.append("Memory written earlier in this drive by the driving agent (newest first):\n" + (block or "(empty)"))
+    parts.append(f"Question: {question}")
+    if options is not None:
+        parts.append("Options: " + " ".join(f"{MCQ.letter(i)}. {o}" for i, o in enumerate(options)))
+        parts.append("Answer with the letter of the correct option.")
+    else:
+        parts.append("Answer in one short sentence.")
+    return "\n".join(parts)
+
+
+class Answerer:
+    """Base: subclasses implement :meth:`answer`; :meth:`answer_many` answers a list in order."""
+
+    name = "answerer"
+
+    def answer(self, frames: np.ndarray | None, memory: list[str | None] | None, question: str, options=None) -> Answer:
+        raise NotImplementedError
+
+    def answer_many(self, items: list[tuple]) -> list[Answer]:
+        """items: (frames, memory, question, options) tuples."""
+        return [self.answer(*it) for it in items]
+
+
+class RuleReader(Answerer):
+    """The rule-based memory reader (ceiling); frames are ignored, memory None abstains."""
+
+    name = "rule"
+
+    def answer(self, frames, memory, question, options=None) -> Answer:
+        from admemo.eval.memory import read_answer
+        if options is None:
+            return Answer(None, "", "", "the rule reader answers multiple-choice questions only")
+        if memory is None:
+            return Answer(None, "", "", "no memory: the rule reader abstains")
+        try:
+            i = read_answer(list(memory), SimpleNamespace(question=question, options=tuple(options)))
+        except ValueError as e:  # not an all-way-stop arrival question
+            return Answer(None, "", "", f"rule reader: {e}")
+        if i < 0:
+            return Answer(None, "", "", "abstained (an asked vehicle never 'arrives' in the memory)")
+        return Answer(MCQ.letter(i), options[i], f"Answer: {MCQ.letter(i)}")
+
+
+class TextAnswerer(Answerer):
+    """An admemo policy in VQA mode with no image: it sees only memory and question.
+
+    policy: a loaded admemo model (e.g. ``load_policy(dir)``); its ``agent_spec`` gives the prompt
+    format (default: the spec for its bins). With memory None the prompt has no memory block
+    (mode ``none``); otherwise the last ``window`` entries (mode ``ours``)."""
+
+    name = "text"
+
+    def __init__(self, policy, window: int | None = None, temperature: float = 0.0, max_new_tokens: int = 128, seed: int = 0):
+        import torch
+
+        from admemo.agent.spec import AgentSpec
+        c = policy.config
+        base = getattr(policy, "agent_spec", None) or AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride)
+        self.policy, self.spec = policy.eval(), base.replace(window=base.window if window is None else window)
+        self.temperature, self.max_new = temperature, max_new_tokens
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def prompt(self, memory, question, options):
+        from admemo.agent.prompts import build_vqa
+        from admemo.models.base import PromptInput
+        spec = self.spec.replace(memory_mode="none" if memory is None else "ours")
+        p = build_vqa(spec, np.zeros((0, 1, 1, 3), np.uint8), [] if memory is None else list(memory), question, options)
+        return PromptInput(p.text, None)
+
+    def answer(self, frames, memory, question, options=None) -> Answer:
+        return self.answer_many([(frames, memory, question, options)])[0]
+
+    def answer_many(self, items: list[tuple], batch: int = 32) -> list[Answer]:
+        """Batched generation (frames are ignored)."""
+        from admemo.agent.grammar import ANS_END, parse_answer
+        if any(it[3] is None for it in items):
+            raise ValueError("the text answerer answers multiple-choice questions only (options=None given)")
+        out: list[Answer] = []
+        for b in range(0, len(items), batch):
+            chunk = items[b:b + batch]
+            gens = self.policy.generate([self.prompt(m, q, o) for _, m, q, o in chunk], self.temperature, 1.0,
+                                        self.max_new, (ANS_END,), self.gen)
+            for (_, _, _, options), g in zip(chunk, gens):
+                p = parse_answer(g.text, len(options))
+                out.append(Answer(p.answer, options[ord(p.answer) - 65] if p.answer else "", g.text,
+                                  None if p.answer else f"no parseable answer (status {p.status.get('answer')})"))
+        return out
+
+
+class HFAnswerer(Answerer):
+    """A local Hugging Face VLM directory (Qwen-VL family: what :class:`HFVLA` loads) answering
+    :func:`answer_prompt` with the final frame(s)."""
+
+    name = "hf"
+
+    def __init__(self, path, max_new_tokens: int = 64, window: int = WINDOW, dtype="auto"):
+        from admemo.models.hf.modeling_hf import HFVLA
+        self.vlm = HFVLA.from_base(path, n_bins=0, dtype=dtype).eval()
+        self.max_new, self.window = max_new_tokens, window
+
+    def answer(self, frames, memory, question, options=None) -> Answer:
+        from admemo.agent.grammar import IMAGE
+        from admemo.models.base import PromptInput
+        frames = None if frames is None else np.asarray(frames)
+        frames = frames[None] if frames is not None and frames.ndim == 3 else frames
+        text = (IMAGE * len(frames) if frames is not None else "") + "\n" + answer_prompt(memory, question, options, self.window)
+        tok = self.vlm.tokenizer
+        if getattr(tok, "chat_template", None):
+            text = tok.apply_chat_template([{"role": "user", "content": text}], tokenize=False, add_generation_prompt=True)
+        out = self.vlm.generate([PromptInput(text, frames)], 0.0, 1.0, self.max_new)[0]
+        reply = out.text.replace(tok.eos_token or "\0", "").strip()
+        if options is None:
+            return Answer(None, reply, out.text)
+        letter = extract_letter(reply, len(options))
+        return Answer(letter, reply, out.text, None if letter else "no option letter in the reply")

@@ -1,0 +1,146 @@
+"""``admemo memory bench``: answer LingoQA or WaymoQA questions, with or without AD-Memo memory, and score them.
+
+For each question the answerer gets the **last** ``final_frames`` frames of its segment (LingoQA:
+the listed images, in order; WaymoQA: ``frames_root/<token>/`` or ``<token>.mp4``) and, with
+``memory_dir``, the entries of ``memory_dir/<segment_id | token>.jsonl`` (a file written by
+``admemo memory write``; entries oldest first, the last ``window`` shown). A question whose frames
+or memory file is missing is skipped and counted, with its reason. Writes ``answers.jsonl`` (one
+row per answered question: id, answer text, letter, error) and ``scores.json``:
+
+- LingoQA: Lingo-Judge accuracy (``judge``: a local copy of wayveai/Lingo-Judge);
+- WaymoQA: letter accuracy overall and per category (:func:`admemo.portability.benchmarks.score_waymoqa`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from admemo.defaults import WINDOW
+from admemo.errors import AdmemoError, MissingFileError
+from admemo.schema.io import SkipReport
+
+
+def last_frames_images(paths: list[Path], n: int) -> np.ndarray:
+    """(n', H, W, 3) uint8: the last n of the listed images (n' = min(n, len)); MissingFileError names a missing one."""
+    from PIL import Image
+    out = []
+    for p in paths[-n:]:
+        if not Path(p).exists():
+            raise MissingFileError(f"{p}: image not found")
+        with Image.open(p) as im:
+            out.append(np.array(im.convert("RGB")))
+    return np.stack(out)
+
+
+def last_frames_source(path: Path, n: int, fps: float = 10.0) -> np.ndarray:
+    from admemo.portability.frames import open_source
+    src = open_source(str(path), fps)
+    return np.concatenate([src.load(i) for i in range(max(0, len(src.t_s) - n), len(src.t_s))])
+
+
+def memory_entries(memory_dir: Path, key: str) -> list[str | None]:
+    from admemo.portability.writer import read_memory_file
+    _, rows = read_memory_file(Path(memory_dir) / f"{key}.jsonl")
+    return [r["entry"] for r in rows]
+
+
+@dataclass
+class BenchCmd:
+    """Answer LingoQA / WaymoQA questions with an answerer (with or without memory files) and score them."""
+
+    benchmark: Literal["lingoqa", "waymoqa"]
+    data: Path
+    """LingoQA val.parquet, or the WaymoQA JSONL file."""
+    out: Path
+    """Output directory: answers.jsonl, scores.json, and the openai answerer's cache/."""
+    answerer: Literal["openai", "hf"] = "openai"
+    base_url: str | None = None
+    """openai: the endpoint, e.g. http://localhost:8000/v1 (key from $OPENAI_API_KEY or --api-key-env)."""
+    model: str | None = None
+    """openai: the model name the endpoint serves."""
+    api_key_env: str = "OPENAI_API_KEY"
+    concurrency: int = 4
+    timeout_s: float = 60.0
+    hf_model: Path | None = None
+    """hf: a local Hugging Face VLM directory."""
+    memory_dir: Path | None = None
+    """Memory files <segment_id|token>.jsonl (admemo memory write); none = the no-memory row."""
+    window: int = WINDOW
+    frames_root: Path | None = None
+    """WaymoQA: folder with <token>/ image folders or <token>.mp4; LingoQA: images root (default: data's folder)."""
+    final_frames: int = 1
+    """How many of the last frames the answerer sees."""
+    judge: Path | None = None
+    """LingoQA: local Lingo-Judge directory."""
+    max_questions: int | None = None
+
+    def __post_init__(self):
+        from admemo.cli import checks
+        checks.at_least(self, 1, "final_frames", "concurrency")
+        if self.answerer == "openai" and (not self.base_url or not self.model):
+            raise AdmemoError("--answerer openai needs --base-url and --model")
+        if self.answerer == "hf" and self.hf_model is None:
+            raise AdmemoError("--answerer hf needs --hf-model DIR")
+        if self.benchmark == "lingoqa" and self.judge is None:
+            raise AdmemoError("--benchmark lingoqa needs --judge DIR (a local copy of wayveai/Lingo-Judge)")
+        if self.benchmark == "waymoqa" and self.frames_root is None:
+            raise AdmemoError("--benchmark waymoqa needs --frames-root DIR")
+
+    def make_answerer(self):
+        if self.answerer == "hf":
+            from admemo.portability.answerers import HFAnswerer
+            return HFAnswerer(self.hf_model, window=self.window)
+        from admemo.portability.openai_answerer import OpenAIAnswerer, OpenAIConfig
+        return OpenAIAnswerer(OpenAIConfig(self.base_url, self.model, self.api_key_env, self.timeout_s,
+                                           concurrency=self.concurrency, cache_dir=self.out / "cache", window=self.window))
+
+    def run(self) -> dict:
+        from admemo.portability.benchmarks import (LingoJudge, WaymoQAReport, load_lingoqa, load_waymoqa, score_waymoqa,
+                                                   waymoqa_frames_path)
+        rep = WaymoQAReport() if self.benchmark == "waymoqa" else SkipReport()
+        if self.benchmark == "lingoqa":
+            items = load_lingoqa(self.data, self.frames_root, rep)
+        else:
+            items = load_waymoqa(self.data, rep)
+        items = items[: self.max_questions] if self.max_questions is not None else items
+        load_skips = rep.count
+        kept, work = [], []
+        for it in items:
+            key = it.segment_id if self.benchmark == "lingoqa" else it.token
+            qid = it.question_id if self.benchmark == "lingoqa" else it.item_id
+            try:
+                frames = (last_frames_images(it.images, self.final_frames) if self.benchmark == "lingoqa"
+                          else last_frames_source(waymoqa_frames_path(self.frames_root, it.token), self.final_frames))
+                mem = memory_entries(self.memory_dir, key) if self.memory_dir is not None else None
+            except AdmemoError as e:
+                rep.add(f"question {qid!r}: {e}")
+                continue
+            kept.append((qid, it))
+            work.append((frames, mem, it.question, None if self.benchmark == "lingoqa" else it.options))
+        a = self.make_answerer()
+        answers = a.answer_many(work)
+        self.out.mkdir(parents=True, exist_ok=True)
+        with open(self.out / "answers.jsonl", "w") as f:
+            for (qid, _), ans in zip(kept, answers):
+                f.write(json.dumps({"id": qid, "text": ans.text, "letter": ans.letter, "error": ans.error}) + "\n")
+        its = [it for _, it in kept]
+        if self.benchmark == "lingoqa":
+            res = LingoJudge(self.judge).judge(its, [x.text for x in answers])
+            scores = {"accuracy": float(np.mean([c for _, c in res])) if res else float("nan"), "n": len(res),
+                      "correct": int(sum(c for _, c in res))}
+        else:
+            scores = score_waymoqa(its, [None if (x.error or "").startswith("malformed") else x.text for x in answers])
+            scores["image_questions_left_out"] = rep.image_questions
+        scores.update({"skipped_at_load": load_skips, "skipped_inputs": rep.count - load_skips, "skip_reasons": rep.reasons,
+                       "failed_answers": int(sum(x.error is not None for x in answers)),
+                       "memory": str(self.memory_dir) if self.memory_dir is not None else None,
+                       "answerer": self.answerer, "stats": dict(getattr(a, "stats", {}))})
+        (self.out / "scores.json").write_text(json.dumps(scores, indent=2))
+        print(f"{self.benchmark}: accuracy {scores['accuracy']:.3f} on {scores['n']} questions "
+              f"({rep.count} skipped; memory: {scores['memory'] or 'none'})")
+        return scores

@@ -1,0 +1,67 @@
+"""Answerers behind one interface: letter extraction, the rule reader, the text answerer and a tiny HF VLM."""
+
+import numpy as np
+import pytest
+
+from admemo.portability.answerers import Answer, HFAnswerer, RuleReader, TextAnswerer, answer_prompt, extract_letter
+from admemo.schema import read_clips
+
+
+@pytest.mark.parametrize("text,n,want", [
+    ("B", 3, "B"), ("(C) the left car", 3, "C"), ("B. left car", 3, "B"), ("**A**", 2, "A"),
+    ("I think the answer is C.", 3, "C"), ("Answer: B", 3, "B"), ("the answer is a car", 3, None), ("The answer is A... no, the answer is B", 3, "B"),
+    ("Option D", 3, None),  # beyond the options
+    ("I would say A", 3, "A"),  # one standalone valid letter ("I" the pronoun is not one)
+    ("A or B", 3, None), ("no idea", 3, None), ("", 3, None), (None, 3, None),
+])
+def test_extract_letter(text, n, want):
+    assert extract_letter(text, n) == want
+
+
+def test_answer_prompt_renders_memory_like_the_agent():
+    p = answer_prompt(["ego waits", None, "left car arrives"], "Who first?", ("ego", "left car"))
+    assert "[-0.4s] left car arrives\n[-1.2s] ego waits" in p and "Options: A. ego B. left car" in p
+    assert "Memory" not in answer_prompt(None, "Who first?", ("ego", "left car"))
+    assert "(empty)" in answer_prompt([], "Q", None) and "one short sentence" in answer_prompt([], "Q", None)
+
+
+def test_rule_reader_answers_from_memory_only(tiny_data):
+    from admemo.agent.memory import prompt_memory
+    from admemo.agent.spec import AgentSpec
+    clips = [c for c in read_clips(tiny_data / "test.parquet")] + [c for c in read_clips(tiny_data / "sft.parquet")]
+    spec = AgentSpec.for_bins(16, 8, 5).replace(memory_mode="reference", reference_kind="memory")
+    r = RuleReader()
+    right = 0
+    for c in clips:
+        mem = prompt_memory(spec, c, len(c.keyframes))
+        a = r.answer(None, mem, c.mcq.question, c.mcq.options)
+        right += a.index() in c.mcq.correct
+        assert r.answer(None, None, c.mcq.question, c.mcq.options).letter is None  # no memory: abstain
+    assert right >= len(clips) - 1  # the ceiling on reference memory at T = 50 (H5a measured 1.000 on 300 clips)
+    assert "arrival-order" in r.answer(None, ["x"], "What colour?", ("red", "blue")).error
+
+
+def test_text_answerer_sees_no_image(tiny_model_factory):
+    m = tiny_model_factory()
+    a = TextAnswerer(m, max_new_tokens=4)
+    p = a.prompt(["ego waits", "left car arrives"], "Who first?", ("ego", "left car"))
+    assert p.images is None and "<|image|>" not in p.text and "[-0.4s] left car arrives" in p.text
+    assert "Memory" not in a.prompt(None, "Who first?", ("ego", "left car")).text
+    out = a.answer(np.zeros((1, 8, 8, 3), np.uint8), ["ego waits"], "Who first?", ("ego", "left car"))
+    assert isinstance(out, Answer) and (out.letter is None) == (out.error is not None)
+
+
+def test_hf_answerer_on_a_tiny_random_qwen2vl(tmp_path):
+    pytest.importorskip("transformers")
+    from tests.models.test_hf import tiny_qwen2vl
+    m = tiny_qwen2vl()
+    d = tmp_path / "vlm"
+    m.model.save_pretrained(d)
+    m.tokenizer.save_pretrained(d)
+    m.image_processor.save_pretrained(d)
+    a = HFAnswerer(d, max_new_tokens=3)
+    frames = np.full((1, 56, 56, 3), 90, np.uint8)
+    out = a.answer(frames, ["left car arrives"], "Who first?", ("ego", "left car"))
+    assert isinstance(out, Answer) and out.raw is not None and (out.letter is None) == (out.error is not None)
+    free = a.answer(frames[0], None, "What is ahead?", None)
+    assert free.letter is None and free.error is None and isinstance(free.text, str)
