@@ -202,14 +202,15 @@ def _parquet_bytes(df: pd.DataFrame) -> bytes:
     return b.getvalue()
 
 
-FEATURES = [
-    ("labels", "egomotion", "labels/egomotion/egomotion.chunk_{chunk_id:04d}.zip", ["{clip_id}.egomotion.parquet"]),
+FEATURES = [  # as the devkit's features.csv: clip_files_in_zip is a JSON object {role: member template}
+    ("labels", "egomotion", "labels/egomotion/egomotion.chunk_{chunk_id:04d}.zip",
+     {"egomotion": "{clip_id}.egomotion.parquet"}),
     ("labels", "obstacle.offline", "labels/obstacle.offline/obstacle.offline.chunk_{chunk_id:04d}.zip",
-     ["{clip_id}.obstacle.offline.parquet"]),
+     {"obstacle.offline": "{clip_id}.obstacle.offline.parquet"}),
     ("camera", CAM, f"camera/{CAM}/{CAM}.chunk_{{chunk_id:04d}}.zip",
-     [f"{{clip_id}}.{CAM}.mp4", f"{{clip_id}}.{CAM}.timestamps.parquet"]),
-    ("calibration", "camera_intrinsics", "calibration/camera_intrinsics/camera_intrinsics.chunk_{chunk_id:04d}.parquet", []),
-    ("calibration", "sensor_extrinsics", "calibration/sensor_extrinsics/sensor_extrinsics.chunk_{chunk_id:04d}.parquet", []),
+     {"video": f"{{clip_id}}.{CAM}.mp4", "frame_timestamps": f"{{clip_id}}.{CAM}.timestamps.parquet"}),
+    ("calibration", "camera_intrinsics", "calibration/camera_intrinsics/camera_intrinsics.chunk_{chunk_id:04d}.parquet", None),
+    ("calibration", "sensor_extrinsics", "calibration/sensor_extrinsics/sensor_extrinsics.chunk_{chunk_id:04d}.parquet", None),
 ]
 
 
@@ -223,7 +224,7 @@ def write_fixture(root: Path, clips: list[SynthClip], *, members: dict | None = 
     root = Path(root)
     members = members or {}
     root.mkdir(parents=True, exist_ok=True)
-    pd.DataFrame([{"component": c, "feature": f, "chunk_path": p, "clip_files_in_zip": json.dumps(m)}
+    pd.DataFrame([{"feature": f, "directory": c, "chunk_path": p, "clip_files_in_zip": None if m is None else json.dumps(m)}
                   for c, f, p, m in FEATURES]).to_csv(root / "features.csv", index=False)
     pd.DataFrame({"chunk": [c.chunk for c in clips]}, index=pd.Index([c.clip_id for c in clips], name="clip_id")).to_parquet(
         root / "clip_index.parquet")

@@ -60,12 +60,16 @@ def _templates(v) -> list[str]:
     if v is None or (isinstance(v, float) and v != v) or not str(v).strip():
         return []
     s = str(v).strip()
-    if s[0] == "[":
+    if s[0] in "[{":  # the devkit's features.csv: a JSON object {role: template}, e.g. {"video": ..., "frame_timestamps": ...}
         for parse in (json.loads, ast.literal_eval):
             try:
-                return [str(x) for x in parse(s)]
+                got = parse(s)
             except (ValueError, SyntaxError):
                 continue
+            if isinstance(got, dict):
+                return [str(x) for x in got.values()]
+            if isinstance(got, (list, tuple)):
+                return [str(x) for x in got]
     return [x for x in re.split(r"[,;|\s]+", s) if x]
 
 
