@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from admemo.curation.allway import CurationSkip, curate_allway
 from admemo.data.card import write_card
+from admemo.data.splits import write_splits
 from admemo.errors import AdmemoError
 from admemo.logs import JobSummary
 from admemo.schema.io import ClipWriter, open_clip_file, read_clips
@@ -256,25 +257,18 @@ def _finalise(cfg: BuildConfig, shards: list[int], skipped: dict) -> dict:
     n_sft, n_rl = int(round(0.6 * cfg.clips)), int(round(0.2 * cfg.clips))
     split_of = np.empty(cfg.clips, object)
     split_of[perm[:n_sft]], split_of[perm[n_sft:n_sft + n_rl]], split_of[perm[n_sft + n_rl:]] = "sft", "rl", "test"
-    writers = {name: ClipWriter(cfg.out / f"{name}.parquet", validate=False) for name, _ in SPLITS}
-    i = 0
-    try:
+    def assigned():
+        i = 0
         for k in shards:
             if i >= cfg.clips:
-                break
+                return
             for clip in _read_shard(cfg, k):
                 if i >= cfg.clips:
-                    break
-                writers[split_of[i]].write(clip)
+                    return
+                yield split_of[i], clip
                 i += 1
-        counts = {}
-        for name, w in writers.items():
-            w.close()
-            counts[name] = w.count
-    except OSError as e:
-        for w in writers.values():
-            w._abort()  # drop the partial split files
-        raise AdmemoError(f"{cfg.out}: writing the splits failed ({e}); the shards are kept, rerun to finish") from e
+
+    counts = write_splits(cfg.out, [name for name, _ in SPLITS], assigned())
     manifest = {"clips": cfg.clips, "seed": cfg.seed, "splits": counts, "skipped": skipped,
                 "attempted": len(shards) * cfg.shard_size, "frame_size": [cfg.width, cfg.height],
                 "world": dataclasses.asdict(cfg.world)}

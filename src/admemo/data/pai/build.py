@@ -37,6 +37,7 @@ from admemo.data.pai.convert import convert_clip
 from admemo.data.pai.layout import PaiDataset, PaiSkip
 from admemo.data.pai.obstacles import MAX_GAP_S
 from admemo.data.pai.vlm_filter import make_filter
+from admemo.data.splits import write_splits
 from admemo.errors import AdmemoError, MissingFileError
 from admemo.logs import JobSummary
 from admemo.portability.openai_answerer import EndpointError
@@ -251,21 +252,14 @@ def _finalise(cfg: PaiConfig, jobs: list, results: list) -> dict:
         details += det
     names = [name for name, _ in SPLITS] if cfg.split == "auto" else [cfg.split]
     split_of = _split_of(accepted, cfg.seed, cfg.split)
-    writers = {name: ClipWriter(cfg.out / f"{name}.parquet", validate=False) for name in names}
-    i = 0
-    try:
+    def assigned():
+        i = 0
         for k, ids, _ in jobs:
             for clip in read_clips(cfg.out / "shards" / f"pai-{k:05d}-{_settings_key(cfg, ids)}.parquet"):
-                writers[split_of[i]].write(clip)
+                yield split_of[i], clip
                 i += 1
-        counts = {}
-        for name, w in writers.items():
-            w.close()
-            counts[name] = w.count
-    except OSError as e:
-        for w in writers.values():
-            w._abort()
-        raise AdmemoError(f"{cfg.out}: writing the splits failed ({e}); the shards are kept, rerun to finish") from e
+
+    counts = write_splits(cfg.out, names, assigned())
     manifest = {"source": "PhysicalAI-Autonomous-Vehicles", "root": str(cfg.root), "clips_selected": sum(len(j[1]) for j in jobs),
                 "clips": accepted, "splits": counts, "skipped": dict(skipped), "cameras": list(cfg.cameras),
                 "width": cfg.width, "curate": cfg.curate, "max_gap_s": cfg.max_gap_s, "seed": cfg.seed,
