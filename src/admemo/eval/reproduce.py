@@ -226,22 +226,23 @@ def reproduce(cfg: ReproduceConfig) -> dict:
             model=model_dir, data=data, out=o, memory_mode=mode, reference_kind=ref_kind, horizon=horizon, seed=cfg.seed,
             name=tag, skip_invalid=cfg.skip_invalid, **{**p.eval, **kw})))
 
-    sft_deps, sft_init = [], {}
+    sft_init: dict = {}
     if p.pretrain is not None:  # text-only pretraining (issue 10 item 4): every SFT row starts from its model
         from admemo.training.pretrain import PretrainConfig, pretrain_text
         tiny_kw = {"tiny": p.sft["tiny"]} if "tiny" in p.sft else {}
-        stages["text"] = ([], lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
-                                                                   **{**tiny_kw, **p.pretrain})))
-        sft_deps, sft_init = ["text"], {"init": out / "text" / "model"}
+        # before the lanes, with every thread: every other stage waits for it anyway
+        _stage(out, "text", lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
+                                                                 **{**tiny_kw, **p.pretrain})), times)
+        sft_init = {"init": out / "text" / "model"}
     if p.learnability is not None:  # can the backbone read memory at all? (issue 10 item 5)
         from admemo.training.learnability import LearnabilityConfig
         learn_kw = dict(sft_init)
         if not sft_init and "tiny" in p.sft:
             learn_kw["tiny"] = p.sft["tiny"]
-        stages["learnability"] = (list(sft_deps), lambda: LearnabilityConfig(
+        stages["learnability"] = ([], lambda: LearnabilityConfig(
             data=data, out=out / "learnability", window=p.window, seed=cfg.seed, **{**learn_kw, **p.learnability}).run())
     for mode in ("none", "cot", "ours"):
-        stages[f"sft_{mode}"] = (list(sft_deps), lambda mode=mode: train_sft(mk_sft(
+        stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(
             data=data, out=out / f"sft_{mode}", memory_mode=mode, seed=cfg.seed, window=p.window,
             skip_invalid=cfg.skip_invalid, **{**p.sft, **sft_init})))
     for name, trained, mode, ref_kind in SFT_ROWS:
@@ -260,12 +261,12 @@ def reproduce(cfg: ReproduceConfig) -> dict:
                      max_clips=p.horizon_clips, bootstrap=0)
     if p.portability is not None:  # issue 13: is AD-Memo's memory useful to another model?
         from admemo.portability.experiment import PortabilityConfig
-        stages["portability"] = (["rl_ours_dacapo"] + sft_deps, lambda: PortabilityConfig(
+        stages["portability"] = (["rl_ours_dacapo"], lambda: PortabilityConfig(
             data=data, out=out / "portability", window=p.window, memory_model=out / "rl_ours_dacapo" / "model",
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    lane_a = (["text"] if "text" in stages else []) + ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
+    lane_a = ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
               "rl_ours_capo", "eval_rl_ours_capo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + \
              [f"eval_horizon_ours_T{T}" for T in p.horizons] + (["portability"] if "portability" in stages else [])
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
@@ -281,7 +282,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
             raise _lane_failure(out)
     else:
         _run_lane(out, order, stages, torch.get_num_threads())
-    for n in ["data"] + order:
+    for n in ["data"] + (["text"] if p.pretrain is not None else []) + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
 
     def metrics_of(tag):
