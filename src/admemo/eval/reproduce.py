@@ -72,7 +72,7 @@ PRESETS = {
     # CPU, <= 15 min on 2 cores: every row of Tables 1-2, the learnability check (which fails at this budget: the
     # tiny model trained from scratch on one question per clip does not read memory; docs/training.md) and the
     # closed loop on a few clips. No text pretraining (5-10 min of one core on its own).
-    "quick": Preset(clips=100, sft=dict(epochs=3.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
+    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
                     learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
