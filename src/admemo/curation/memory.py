@@ -118,15 +118,19 @@ def format_age(age_s: float) -> str:
 
 
 def arrival_ages(entries: list[str | None], window: int | None = None, dt_s: float = 0.4,
-                 strict: bool = False) -> dict[str, float]:
-    """Entries oldest first (as written) -> {vehicle: age in s of its newest 'arrives' statement}.
+                 strict: bool = False, oldest: bool = False) -> dict[str, float]:
+    """Entries oldest first (as written) -> {vehicle: age in s of its 'arrives' statement}.
 
     Only the last ``window`` entries are read (None = all), as a prompt with memory window T shows
-    them; the newest entry has age ``dt_s``. Entries that do not parse are skipped unless ``strict``.
+    them; the newest entry has age ``dt_s``; None / "" entries are empty slots that keep their place in
+    time. A vehicle that "arrives" in several entries (only a model's memory does that) gets the newest
+    one, or with ``oldest`` the oldest one. Entries that do not parse are skipped unless ``strict``.
     """
     recent = entries if window is None else (entries[-window:] if window > 0 else [])
     out: dict[str, float] = {}
-    for k, text in enumerate(reversed(recent), start=1):  # newest first: keep the newest arrival
+    ages = range(len(recent), 0, -1)  # entry i (oldest first) was written ages[i] keyframes ago
+    pairs = zip(ages, recent) if oldest else zip(reversed(ages), reversed(recent))
+    for k, text in pairs:  # the first 'arrives' met is kept
         for name, st in parse_memory_entry(text, strict=strict).items():
             if st == "arrives" and name not in out:
                 out[name] = round(entry_age_s(k, dt_s), 6)

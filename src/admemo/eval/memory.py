@@ -34,27 +34,17 @@ from admemo.agent.memory import prompt_memory
 from admemo.agent.spec import AgentSpec
 from admemo.curation.allway import mcq_correct as consistent_options
 from admemo.curation.allway import question_vehicles
-from admemo.curation.memory import entry_age_s, parse_memory_entry
+from admemo.curation.memory import arrival_ages, parse_memory_entry
 from admemo.metrics.bootstrap import bootstrap_cis
 from admemo.schema.clip import MCQ, Clip
 
-ARRIVES = "arrives"
 MEMORY_KEYS = ("memory_fidelity", "memory_exact", "memory_invented", "reader_acc_own", "reader_abstain_own",
                "reader_acc_reference")
 
 
 def first_arrival_ages(entries: list[str | None], dt_s: float = 0.4, strict: bool = False) -> dict[str, float]:
-    """Entries oldest first, as the prompt shows them -> {vehicle: age (s) of its oldest "arrives"}.
-
-    The newest entry has age ``dt_s``; None / "" entries are empty slots that keep their place in time.
-    """
-    out: dict[str, float] = {}
-    n = len(entries)
-    for i, text in enumerate(entries):
-        for name, st in parse_memory_entry(text, strict=strict).items():
-            if st == ARRIVES and name not in out:
-                out[name] = round(entry_age_s(n - i, dt_s), 6)
-    return out
+    """Entries oldest first, as the prompt shows them -> {vehicle: age (s) of its oldest "arrives"}."""
+    return arrival_ages(entries, dt_s=dt_s, strict=strict, oldest=True)
 
 
 def read_answer(entries: list[str | None], mcq: MCQ, dt_s: float = 0.4, strict: bool = False) -> int:
