@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from admemo.errors import AdmemoError, MissingFileError
+from admemo.schema.clip import FRAME_SLACK_S
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".webm")
 DEFAULT_RATE_HZ = 2.5
-TIME_EPS_S = 1e-6  # a frame stamped within this of t counts as "at" t (float timestamps from fps / pts)
+TIME_EPS_S = FRAME_SLACK_S  # a frame stamped within this of t counts as "at" t (float timestamps from fps / pts)
 
 
 def sample_times(t_s: np.ndarray, rate_hz: float, t_start: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +96,7 @@ def clip_source(path: str | Path, clip_id: str | None = None, cameras: list[str]
     t0 = np.asarray(cams[0].t_s, float)
 
     def load(i: int) -> np.ndarray:  # other cameras: their latest frame at or before the first camera's t (lazy)
-        ix = [i] + [int(c.indices_at_or_before(t0[i] + TIME_EPS_S, FRAME_TOL_S + TIME_EPS_S, clip.clip_id)[0])
+        ix = [i] + [int(c.indices_at_or_before(t0[i], FRAME_TOL_S, clip.clip_id)[0])  # its slack covers rounding
                     for c in cams[1:]]
         imgs = [decode_image(c.images[j]) for c, j in zip(cams, ix)]
         if len({im.shape for im in imgs}) > 1:
