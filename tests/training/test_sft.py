@@ -53,3 +53,27 @@ def test_two_gloo_processes_equal_one(tiny_data, tmp_path):
     for k in a:
         torch.testing.assert_close(a[k], b[k], atol=2e-6, rtol=1e-4)
     assert _losses(one)[0][1] == pytest.approx(_losses(two)[0][1], rel=1e-4)  # the global-batch loss is logged
+
+
+def test_text_vqa_rehearsal_is_a_pure_function_of_seed_and_step(tiny_data, tmp_path):
+    from admemo.schema.io import read_clips
+    from admemo.training.sft import build_model, rehearsal
+    cfg = _cfg(tiny_data, tmp_path, text_vqa=3)
+    model = build_model(cfg, list(read_clips(tiny_data / "sft.parquet"))[:2])
+    a, b, c = rehearsal(model, cfg, 5), rehearsal(model, cfg, 5), rehearsal(model, cfg, 6)
+    assert len(a) == 3 and {s.kind for s in a} == {"text_vqa"} and {s.weight for s in a} == {cfg.c2}
+    assert [(s.prompt.text, s.target) for s in a] == [(s.prompt.text, s.target) for s in b]
+    assert [s.target for s in a] != [s.target for s in c]
+    assert all(s.prompt.images is None and "Answer:" in s.target and "Memory" in s.prompt.text for s in a)
+    assert rehearsal(model, _cfg(tiny_data, tmp_path), 5) == []  # off by default
+
+
+@pytest.mark.slow
+def test_sft_with_rehearsal_resumes_exactly(tiny_data, tmp_path):
+    train_sft(_cfg(tiny_data, tmp_path / "a", text_vqa=2, max_steps=4))
+    train_sft(_cfg(tiny_data, tmp_path / "b", text_vqa=2, max_steps=4, stop_after=2))
+    train_sft(_cfg(tiny_data, tmp_path / "b", text_vqa=2, max_steps=4, resume=True))
+    for (s, a), (_, b) in zip(_losses(tmp_path / "a"), _losses(tmp_path / "b")):
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-7), s
+    with open(tmp_path / "a" / "metrics.csv") as f:
+        assert all(r["nll_text_vqa"] not in ("", "nan") for r in csv.DictReader(f))

@@ -342,7 +342,11 @@ def mcq_correct(question: str, options, times: dict[str, float]) -> tuple[int, .
 
 def arrival_mcq(names: list[str], ages: dict[str, float], rng: np.random.Generator) -> MCQ:
     """The arrival-order question of App. D.1 over ``names`` (ego first), answered from the ages (s)
-    of the memory entries that say "<name> arrives" (so the answer follows from the prompt)."""
+    of the memory entries that say "<name> arrives" (so the answer follows from the prompt).
+
+    The rationale cites those entries, states the relation and restates the first correct option's text
+    (``...; so ego > left car: ego arrives earlier.``), so that the answer letter is the one in front of
+    that text in the prompt (a copy), then ``Thus, the answer is X.``"""
     times = {x: -ages[x] for x in names}
     if len(names) == 2:
         o = names[1]
@@ -375,6 +379,8 @@ def arrival_mcq(names: list[str], ages: dict[str, float], rng: np.random.Generat
         why = f"{facts}; so {rel} {num[srt[-1]]}."
     correct = mcq_correct(question, options, times)
     letter = MCQ.letter(correct[0]) if correct else "?"
+    if correct:  # restate the chosen option's text: its letter is then the one in front of it in the prompt
+        why = f"{why[:-1]}: {options[correct[0]]}."
     return MCQ(question, options, correct, why + f" Thus, the answer is {letter}.")
 
 

@@ -69,20 +69,24 @@ class Preset:
 
 
 PRESETS = {
-    # CPU, <= 15 min on 2 cores: every row of Tables 1-2, the learnability check (which fails at this budget: the
-    # tiny model trained from scratch on one question per clip does not read memory; docs/training.md) and the
-    # closed loop on a few clips. No text pretraining (5-10 min of one core on its own).
-    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL), rl=dict(steps=2, clips_per_step=4, k=6),
+    # CPU, <= 15 min on 2 cores: text pretraining (a short one), every row of Tables 1-2 with SFT that rehearses the
+    # generated text VQA (text_vqa) in length-grouped batches, the learnability check and the closed loop on a few
+    # clips. Measured (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference
+    # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 87.5% vs 27.5% for no memory.
+    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, group_by_length=True),
+                    pretrain=dict(steps=1000, curriculum=0.5),
+                    rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
                     learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
                     closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
     # CPU, about an hour on 2 cores (not yet measured end to end): text pretraining first (admemo train text), then
     # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
-    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL), rl=dict(steps=10, clips_per_step=6, k=6),
+    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, group_by_length=True),
+                       rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
-                       pretrain=dict(steps=2500), learnability=dict(steps=300, eval_clips=60),
+                       pretrain=dict(steps=1500, curriculum=0.5), learnability=dict(steps=300, eval_clips=60),
                        closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),

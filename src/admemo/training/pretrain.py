@@ -22,7 +22,11 @@ Curriculum: the first ``curriculum`` fraction of the steps uses short episodes (
 entries at most, two-car questions only, no distractor); the rest uses ``keyframes`` = (min, max)
 entries per episode and the full question mix with distractors.
 
-Measured (H7, tiny decoder hidden 64 / 3 layers, batch 16, one CPU core): the rationale (copying both
+Measured (2026-12-16, hidden 96 / 3 layers, window 20, batch 16, held-out full-mix questions, chance 32.7%):
+since the rationale restates the chosen option's text (:func:`~admemo.curation.allway.arrival_mcq`), the letter
+is a copy and is learned with the rationale: 1200 steps with ``curriculum`` 0.5 reach 68.5% (two-car 77.5%),
+800 steps with 0.9 reach 39%; before that change, 2000 steps with 0.9 reached 52%. Earlier measurement
+(H7, tiny decoder hidden 64 / 3 layers, batch 16, one CPU core, the old rationale): the rationale (copying both
 ages, the relation) is learned in ~800 steps, the answer letter (which shuffled option states the
 relation) only after ~1400-2100 steps; before that the loss is ~0.05 and accuracy is at chance. A
 model trained ~2100 steps on short two-car episodes answers 95.5% of held-out generated two-car
@@ -78,9 +82,9 @@ class PretrainConfig:
 
     out: Path = Path("runs/text")
     """Run directory: checkpoint/, metrics.csv, pretrain_config.json, pretrain_report.json and model/."""
-    steps: int = 2500
-    """Optimiser steps. Measured (H7, hidden 64, batch 16): the rationale is learned by ~800 steps, the answer
-    letter only after ~1400-2100 steps (two-car episodes); before that accuracy is at chance."""
+    steps: int = 1200
+    """Optimiser steps. Measured (hidden 96, batch 16, curriculum 0.5): 68.5% on held-out generated questions
+    after 1200 steps (module docstring)."""
     batch_size: int = 16
     """Generated samples per step."""
     lr: float = 3e-3
@@ -97,7 +101,7 @@ class PretrainConfig:
     """Memory horizon T (entries) of the generated prompts (use the SFT window)."""
     keyframes: tuple[int, int] = (6, 20)
     """Entries per generated episode (min, max), after the curriculum."""
-    curriculum: float = 0.9
+    curriculum: float = 0.5
     """Fraction of the steps on short two-car episodes first (0 = none)."""
     short_keyframes: int = 10
     """Most entries per episode during the curriculum."""

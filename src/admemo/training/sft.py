@@ -37,7 +37,7 @@ from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.schema.io import SkipReport, read_clips
 from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
                                     seed_everything, set_rng_state)
-from admemo.training.samples import clip_samples, corpus, count_samples
+from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples, group_by_length, sample_lengths
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,16 @@ class SFTConfig:
     """Memory-writing weight (1 for general driving, 0 for all-way stop)."""
     c2: float = 10.0
     """VQA weight."""
+    group_by_length: bool = False
+    """Batches of samples of similar length (as ``transformers``' ``group_by_length``: sorted within
+    mega-batches of 50 batches, batch order shuffled): on the embedded world's SFT data random batches
+    carry ~2.2x as many (padded) tokens as real ones, grouped ones ~1.07x (benchmarks/bench_padding.py).
+    Changes which samples share a batch, so runs with and without it differ."""
+    text_vqa: int = 0
+    """Generated text-only VQA samples added to every batch, with weight c2 (0 = none; not in the paper):
+    episodes of :mod:`admemo.training.pretrain` (reference memory, no frames, the full question mix), drawn
+    from (seed, step) so ``--resume`` stays exact. A rehearsal that keeps the memory reading of a
+    text-pretrained model (``--init``) through SFT, whose one question per clip is too few to keep it."""
     max_clips: int | None = None
     """Use only the first N clips of sft.parquet (default: all)."""
     save_every: int = 200
@@ -109,7 +119,7 @@ class SFTConfig:
         from admemo.cli import checks
         checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
         checks.at_least(self, 1, "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
-        checks.at_least(self, 0, "window", "warmup_steps", "lr_vision", "weight_decay", "c1", "c2")
+        checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2")
         checks.unit_closed(self, "min_lr_factor")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail("betas", "two numbers in [0, 1)", self.betas)
@@ -173,6 +183,25 @@ def data_cameras(clip, cameras: tuple[str, ...] | None = None,
     return names, tuple(int(declared.get(n, FRAMES_PER_KEYFRAME)) for n in names)
 
 
+def epoch_order(cfg: SFTConfig, epoch: int, n: int, lengths: list[int] | None) -> np.ndarray:
+    """The sample order of one epoch: a permutation seeded by (seed, epoch), grouped by length when asked."""
+    rng = np.random.default_rng([cfg.seed, epoch])
+    order = rng.permutation(n)
+    return order if lengths is None else group_by_length(order, lengths, cfg.batch_size, rng)
+
+
+def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
+    """The ``cfg.text_vqa`` generated text-only VQA samples of optimiser step ``step`` (weight c2, kind
+    ``text_vqa``): a pure function of (seed, step); the episode mix is :class:`PretrainConfig`'s full phase."""
+    if not cfg.text_vqa or cfg.c2 <= 0:
+        return []
+    from admemo.training.pretrain import PretrainConfig, draw_episode, text_spec, vqa_text_sample
+    pc, spec = PretrainConfig(window=cfg.window), text_spec(model, cfg.window)
+    rng = np.random.default_rng([cfg.seed, 4, step])
+    return [SFTSample(*vqa_text_sample(spec, draw_episode(rng, tuple(pc.keyframes), pc.two_car, pc.distractor)),
+                      cfg.c2, "text_vqa") for _ in range(cfg.text_vqa)]
+
+
 def train_sft(cfg: SFTConfig) -> Path:
     rank, world = _dist()
     seed_everything(cfg.seed)
@@ -200,6 +229,9 @@ def train_sft(cfg: SFTConfig) -> Path:
     model.to(dev)
     frames = [ClipFrames(c) for c in clips]
     index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, cfg.c1, cfg.c2))]
+    lengths = [n for c in clips for n in sample_lengths(spec, c, cfg.c1, cfg.c2)] if cfg.group_by_length else None
+    if lengths is not None and len(lengths) != len(index):
+        raise AssertionError(f"sample_lengths gave {len(lengths)} lengths for {len(index)} samples")
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
     total = int(np.ceil(cfg.epochs * steps_per_epoch)) if cfg.max_steps is None else min(cfg.max_steps, int(np.ceil(cfg.epochs * steps_per_epoch)))
     opt = torch.optim.AdamW([{"params": model.vision_parameters(), "lr": cfg.lr_vision},
@@ -230,9 +262,11 @@ def train_sft(cfg: SFTConfig) -> Path:
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
     t0 = time.perf_counter()
     while step < total:
+        t_step = time.perf_counter()
         epoch, b = divmod(step, steps_per_epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
+        order = epoch_order(cfg, epoch, len(index), lengths)
         batch = [sample(*index[i]) for i in order[b * cfg.batch_size:(b + 1) * cfg.batch_size]]
+        batch += rehearsal(model, cfg, step)
         local = batch[rank::world]
         ntok_local = torch.tensor(float(sum(len(model.encode_response(s.target)) for s in local)), device=dev)
         ntok = ntok_local.clone()
@@ -254,10 +288,11 @@ def train_sft(cfg: SFTConfig) -> Path:
             torch.distributed.all_reduce(loss_all)
         if logger:
             with torch.no_grad():
-                kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa")}
+                kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa", "text_vqa")}
                 per_tok = (nll / mask.sum(1).clamp(min=1)).detach()
                 logger.log(step, {"loss": float(loss_all), "grad_norm": float(gn),
                                   "lr": sched.get_last_lr()[-1], "tokens_per_s": float(ntok) * step / (time.perf_counter() - t0),
+                                  "step_s": time.perf_counter() - t_step,
                                   **{f"nll_{k}": float(per_tok[v].mean()) if v else float("nan") for k, v in kinds.items()}})
             bar.update(1)
             bar.set_postfix(loss=f"{float(loss_all):.3f}")
