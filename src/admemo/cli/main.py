@@ -32,6 +32,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "metrics": "admemo.cli.metrics_cmd:MetricsCmd",
     "data": {
         "allway": "admemo.data.allway:BuildConfig",
+        "general": "admemo.data.general:GeneralBuildConfig",
         "stats": "admemo.data.stats:StatsCmd",
         "show": "admemo.data.stats:ShowCmd",
         "pai": "admemo.data.pai.build:PaiConfig",

@@ -1,4 +1,10 @@
-"""Dataset statistics of App. D.1 (`admemo data stats`) and the clip picture (`admemo data show`)."""
+"""Dataset statistics (`admemo data stats`) and the clip picture (`admemo data show`).
+
+All-way-stop datasets get App. D.1's statistics (:func:`clip_stats`); general-scene datasets
+(clips with ``meta["generator"] == "admemo.sim.general"``) get :func:`general_stats`: clips per
+family and scene category, agents per class, keyframes per clip, memory words per entry and
+questions by type (``meta["question_type"]``, when curated).
+"""
 
 from __future__ import annotations
 
@@ -43,13 +49,68 @@ def two_car_class(clip) -> str | None:
     return "simultaneous" if "within" in o else ("ego earlier" if o.startswith("ego ") else "other earlier")
 
 
-def dataset_stats(data_dir: Path, on_invalid: str = "raise", report=None) -> dict:
+GENERAL = "admemo.sim.general"
+"""``meta["generator"]`` of general-scene clips."""
+
+
+def _read_all(data_dir: Path, on_invalid: str, report) -> list:
     clips = [c for split in ("sft", "rl", "test") if (data_dir / f"{split}.parquet").exists()
              for c in read_clips(data_dir / f"{split}.parquet", columns_without_frames=True, on_invalid=on_invalid,
                                  report=report)]
     if not clips:
         raise MissingFileError(f"no sft/rl/test.parquet with clips in {data_dir}")
-    return clip_stats(clips)
+    return clips
+
+
+def dataset_stats(data_dir: Path, on_invalid: str = "raise", report=None) -> dict:
+    clips = _read_all(data_dir, on_invalid, report)
+    return general_stats(clips) if is_general(clips) else clip_stats(clips)
+
+
+def is_general(clips) -> bool:
+    return any(c.meta.get("generator") == GENERAL for c in clips)
+
+
+def general_stats(clips) -> dict:
+    """Statistics of general-scene clips (counts are over clips unless named per entry / per clip)."""
+    n_kf = np.array([len(c.keyframes) for c in clips])
+    fam, scene, var, agents, per_clip, q_type, events = Counter(), Counter(), Counter(), Counter(), Counter(), Counter(), Counter()
+    for c in clips:
+        f = c.meta.get("family", "?")
+        fam[f] += 1
+        scene[c.meta.get("scene", "?")] += 1
+        var[f"{f}/{c.meta.get('variant', '')}"] += 1
+        cls = Counter(c.agents.classes)
+        agents.update(cls)
+        per_clip.update({k: 1 for k in cls})
+        q_type["none" if c.mcq is None else str(c.meta.get("question_type", "mcq"))] += 1
+        events.update(e["kind"] for e in c.meta.get("events", []))
+    words = np.array([len(k.memory.split()) for c in clips for k in c.keyframes], float)
+    filled = words[words > 0]
+    return {"clips": len(clips), "keyframes": int(n_kf.sum()), "keyframes_per_clip_mean": float(n_kf.mean()),
+            "keyframes_per_clip_min": int(n_kf.min()), "keyframes_per_clip_max": int(n_kf.max()),
+            "families": dict(sorted(fam.items())), "scenes": dict(sorted(scene.items())),
+            "variants": dict(sorted(var.items())), "agents_per_class": dict(sorted(agents.items())),
+            "clips_with_class": dict(sorted(per_clip.items())),
+            "agents_per_clip_mean": float(sum(agents.values()) / len(clips)),
+            "memory_entries": int(words.size), "memory_entries_filled": int(filled.size),
+            "memory_words_mean": float(filled.mean()) if filled.size else None,
+            "questions": dict(sorted(q_type.items())), "events": dict(sorted(events.items())), "_n_kf": n_kf.tolist()}
+
+
+def general_table(s: dict) -> str:
+    """Lines 'family  clips  scene' and 'class  agents  clips with it' of :func:`general_stats`."""
+    from admemo.sim.general.scenes import FAMILY_SCENE
+
+    lines = [f"{'family':26s} {'clips':>6s}  scene category"]
+    lines += [f"{f:26s} {n:6d}  {FAMILY_SCENE.get(f, '?')}" for f, n in s["families"].items()]
+    lines += ["", f"{'agent class':26s} {'agents':>6s} {'clips':>6s}"]
+    lines += [f"{k:26s} {n:6d} {s['clips_with_class'][k]:6d}" for k, n in s["agents_per_class"].items()]
+    mw = s["memory_words_mean"]
+    lines += ["", f"keyframes per clip: mean {s['keyframes_per_clip_mean']:.1f} (min {s['keyframes_per_clip_min']}, "
+              f"max {s['keyframes_per_clip_max']}); memory words per entry: {'-' if mw is None else f'{mw:.1f}'} "
+              f"({s['memory_entries_filled']} of {s['memory_entries']} entries written); questions: {s['questions']}"]
+    return "\n".join(lines)
 
 
 def clip_stats(clips) -> dict:
@@ -127,10 +188,10 @@ def paper_table(s: dict) -> str:
 
 @dataclass
 class StatsCmd:
-    """Print and plot the paper's dataset statistics (App. D.1) of a built dataset."""
+    """Print and plot the dataset statistics of a built dataset (App. D.1 for all-way-stop; families for general)."""
 
     data: tyro.conf.Positional[Path]
-    """Dataset directory (sft/rl/test.parquet); stats.json and two PNGs are written into it."""
+    """Dataset directory (sft/rl/test.parquet); stats.json and PNGs are written into it."""
     seed: int = 0
     """Unused (kept for a uniform command line)."""
     skip_invalid: bool = False
@@ -144,7 +205,10 @@ class StatsCmd:
         if not self.data.is_dir():
             raise AdmemoError(f"{self.data}: no such dataset directory")
         report = SkipReport()
-        s = dataset_stats(self.data, "skip" if self.skip_invalid else "raise", report)
+        clips = _read_all(self.data, "skip" if self.skip_invalid else "raise", report)
+        if is_general(clips):
+            return self._general(general_stats(clips), report, plt)
+        s = clip_stats(clips)
         fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
         ax[0].hist(s["_n_kf"], bins=30, color="tab:blue")
         ax[0].set(title="Number of keyframes", xlabel="keyframes per clip", ylabel="clips")
@@ -168,6 +232,24 @@ class StatsCmd:
         (self.data / "stats.json").write_text(json.dumps(pub, indent=2))
         print(json.dumps(pub, indent=2))
         print(paper_table(pub))
+        if report.count:
+            logging.getLogger(__name__).warning("data stats: %s", report.summary())
+        return pub
+
+
+    def _general(self, s: dict, report: SkipReport, plt) -> dict:
+        fig, ax = plt.subplots(1, 2, figsize=(10, 3.4))
+        ax[0].hist(s["_n_kf"], bins=range(min(s["_n_kf"]), max(s["_n_kf"]) + 2), color="tab:blue")
+        ax[0].set(title="Number of keyframes", xlabel="keyframes per clip", ylabel="clips")
+        ax[1].barh(list(s["families"]), list(s["families"].values()), color="tab:green")
+        ax[1].set(title="Scene families", xlabel="clips")
+        fig.tight_layout()
+        fig.savefig(self.data / "stats_general.png", dpi=110)
+        plt.close(fig)
+        pub = {k: v for k, v in s.items() if not k.startswith("_")}
+        (self.data / "stats.json").write_text(json.dumps(pub, indent=2))
+        print(json.dumps(pub, indent=2))
+        print(general_table(pub))
         if report.count:
             logging.getLogger(__name__).warning("data stats: %s", report.summary())
         return pub

@@ -86,6 +86,8 @@ class AgentTracks:
     ids: (A,) track ids (str). classes: (A,) class names ("car", "pedestrian", ...).
     size_lwh_m: (A, 3) length, width, height, m.
     xyz_m: (A, T, 3) cuboid centre, world frame, m. yaw_rad: (A, T). valid: (A, T) bool.
+    states: (A, T) int8 codes into :data:`AGENT_STATES` (a traffic light's lamp; 0 = "" for agents
+    without a state), or None when the source has no states (the all-way-stop world, real data).
     """
 
     ids: tuple[str, ...]
@@ -94,16 +96,27 @@ class AgentTracks:
     xyz_m: np.ndarray
     yaw_rad: np.ndarray
     valid: np.ndarray
+    states: np.ndarray | None = None
 
     @property
     def num(self) -> int:
         return len(self.ids)
+
+    def state_names(self, j: int) -> tuple[str, ...]:
+        """States of agent ``j`` as names (T,) ("" where it has none; all "" when ``states`` is None)."""
+        if self.states is None:
+            return ("",) * self.xyz_m.shape[1]
+        return tuple(AGENT_STATES[int(c)] for c in self.states[j])
 
     @staticmethod
     def empty(num_t: int) -> "AgentTracks":
         return AgentTracks((), (), np.zeros((0, 3)), np.zeros((0, num_t, 3)), np.zeros((0, num_t)),
                            np.zeros((0, num_t), bool))
 
+
+AGENT_STATES = ("", "red", "yellow", "green")
+"""Per-timestep agent states (:attr:`AgentTracks.states` holds indices into this tuple): "" = no state,
+then the lamp of a traffic light (the general-scene world, :mod:`admemo.sim.general`)."""
 
 CAMERA_MODELS = ("pinhole", "ftheta")
 """Camera models: ``pinhole`` (the embedded world's renderer) and ``ftheta`` (PhysicalAI-AV fisheye)."""

@@ -35,6 +35,7 @@ SCHEMA = pa.schema([
     ("agent_ids", pa.list_(pa.string())), ("agent_classes", pa.list_(pa.string())),
     ("agent_size_lwh_m", _f64), ("agent_xyz_m", _f64), ("agent_yaw_rad", _f64),
     ("agent_valid", pa.list_(pa.bool_())),
+    ("agent_states", pa.list_(pa.int8())),
     ("keyframes", pa.list_(pa.struct([("index", pa.int32()), ("memory", pa.string()),
                                       ("cot", pa.string()), ("future_xy_m", _f64)]))),
     ("mcq", pa.struct([("question", pa.string()), ("options", pa.list_(pa.string())),
@@ -81,6 +82,7 @@ def clip_to_row(c: Clip) -> dict:
         "agent_ids": list(a.ids), "agent_classes": list(a.classes),
         "agent_size_lwh_m": _flat(a.size_lwh_m), "agent_xyz_m": _flat(a.xyz_m),
         "agent_yaw_rad": _flat(a.yaw_rad), "agent_valid": np.asarray(a.valid, bool).ravel().tolist(),
+        "agent_states": None if a.states is None else np.asarray(a.states, np.int64).ravel().tolist(),
         "keyframes": [{"index": int(k.index), "memory": k.memory, "cot": k.cot,
                        "future_xy_m": _flat(k.future_xy_m)} for k in c.keyframes],
         "mcq": None if c.mcq is None else {"question": c.mcq.question, "options": list(c.mcq.options),
@@ -124,6 +126,15 @@ def _arr(cid: str, name: str, v, dtype, shape: tuple) -> np.ndarray:
         raise ClipError(cid, name, f"has {a.size} values, which do not fit shape {want}") from None
 
 
+def _states(cid: str, v, na: int, n: int) -> np.ndarray | None:
+    """Stored agent states -> (A, T) int8, or None (no states; files written before the column)."""
+    if v is None:
+        return None
+    if any(x is None for x in v):
+        raise ClipError(cid, "agents.states", "has null entries")
+    return _arr(cid, "agents.states", v, np.int8, (na, n))
+
+
 def row_to_clip(r: dict, row: int | None = None) -> Clip:
     """One stored row -> :class:`Clip` (not yet validated). Malformed rows raise ClipError naming the field.
 
@@ -143,7 +154,8 @@ def row_to_clip(r: dict, row: int | None = None) -> Clip:
                          _arr(cid, "agents.size_lwh_m", r.get("agent_size_lwh_m"), np.float64, (na, 3)),
                          _arr(cid, "agents.xyz_m", r.get("agent_xyz_m"), np.float64, (na, n, 3)),
                          _arr(cid, "agents.yaw_rad", r.get("agent_yaw_rad"), np.float64, (na, n)),
-                         _arr(cid, "agents.valid", r.get("agent_valid"), bool, (na, n)))
+                         _arr(cid, "agents.valid", r.get("agent_valid"), bool, (na, n)),
+                         _states(cid, r.get("agent_states"), na, n))
     kfs = []
     for i, k in enumerate(_get(cid, r, "keyframes")):
         f = f"keyframes[{i}]"

@@ -1,7 +1,8 @@
 """Schema checks for :class:`~admemo.schema.clip.Clip`. Every failure names clip and field.
 
 Checked: shapes and finiteness of every pose array (valid samples only), a strictly increasing
-10 Hz ego timeline, agent ids / class names, camera names, timestamps and images (PNG/JPEG whose
+10 Hz ego timeline, agent ids / class names, optional agent states (codes into AGENT_STATES),
+camera names, timestamps and images (PNG/JPEG whose
 header size matches the intrinsics; read from the header, not decoded), keyframe order, each
 keyframe's valid 1.6 s history and 6.4 s future, one-line ``str`` memory and ``str`` CoT, the VQA
 index (at or after the last keyframe), the MCQ (non-empty question, 2..26 unique non-empty options,
@@ -18,7 +19,7 @@ import struct
 
 import numpy as np
 
-from admemo.schema.clip import CAMERA_MODELS, DT_S, FRAMES_PER_KEYFRAME, FUTURE_STEPS, HISTORY_STEPS, Clip, ClipError
+from admemo.schema.clip import AGENT_STATES, CAMERA_MODELS, DT_S, FRAMES_PER_KEYFRAME, FUTURE_STEPS, HISTORY_STEPS, Clip, ClipError
 
 MAX_OPTIONS = 26
 """Answer letters are A..Z."""
@@ -137,6 +138,7 @@ def validate_clip(clip: Clip) -> None:
         raise ClipError(cid, "agents.size_lwh_m", "has non-positive sizes")
     _finite(cid, "agents.xyz_m", a.xyz_m, av)
     _finite(cid, "agents.yaw_rad", a.yaw_rad, av)
+    _check_states(cid, a.states, na, n)
 
     names = set()
     for c in clip.cameras:
@@ -179,6 +181,21 @@ def validate_clip(clip: Clip) -> None:
     if not isinstance(clip.meta, dict):
         raise ClipError(cid, "meta", f"must be a dict, got {type(clip.meta).__name__}")
     _check_coverage(clip)
+
+
+def _check_states(cid: str, states, na: int, n: int) -> None:
+    """Optional agent states: None, or (A, T) integer codes into AGENT_STATES."""
+    if states is None:
+        return
+    st = np.asarray(states)
+    _shape(cid, "agents.states", st, (na, n))
+    if st.size and not np.issubdtype(st.dtype, np.integer):
+        raise ClipError(cid, "agents.states", f"must hold integer codes into AGENT_STATES, got dtype {st.dtype}")
+    bad = (st < 0) | (st >= len(AGENT_STATES))
+    if bad.any():
+        j, k = (int(i) for i in np.argwhere(bad)[0])
+        raise ClipError(cid, f"agents.states[{j}, {k}]", f"= {int(st[j, k])} is not a code of AGENT_STATES "
+                        f"(0..{len(AGENT_STATES) - 1}: {AGENT_STATES})")
 
 
 def _check_camera(cid: str, c, names: set) -> None:

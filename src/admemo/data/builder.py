@@ -1,0 +1,251 @@
+"""Resumable, parallel, sharded dataset builds: the machinery shared by ``data allway`` and ``data general``.
+
+A :class:`Recipe` says how to make clip ``i`` of a seed (and which exceptions are counted skips);
+:func:`build` runs shards of ``cfg.shard_size`` scenario seeds. Each shard is written to
+``OUT/shards/`` as soon as it is finished (Parquet, then a JSON record of accepted / skipped counts;
+both atomic), so a killed build resumes where it stopped. A shard whose record or file is unreadable
+(truncated, checksum failure) is rebuilt, with a warning naming it (scenarios are seeded, so the
+rebuild is identical). Skips are counted by reason; an OSError (out of disk space) is an error
+naming the shard, never a skip; any other exception is logged and counted as ``error:<Type>``.
+Progress is per clip; the end-of-job summary goes to the recipe's logger. The final step assigns
+the first ``clips`` accepted clips (in seed order) to the SFT / RL / test splits 60/20/20 by a
+seeded permutation (no clip in two splits).
+
+``cfg`` is the command's config: it needs ``out``, ``clips``, ``seed``, ``workers``, ``shard_size``.
+"""
+
+from __future__ import annotations
+
+import errno
+import functools
+import json
+import logging
+import multiprocessing as mp
+import os
+import queue
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from admemo.data.card import write_card
+from admemo.data.splits import write_splits
+from admemo.errors import AdmemoError
+from admemo.logs import JobSummary
+from admemo.schema.io import ClipWriter, open_clip_file, read_clips
+
+SPLITS = (("sft", 0.6), ("rl", 0.2), ("test", 0.2))
+log = logging.getLogger("admemo.data.builder")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How a build makes its clips. ``make_clip(seed, i, cfg)`` returns a validated clip or raises one of
+    ``skips`` (each with a ``reason`` attribute); ``manifest(cfg)`` gives the manifest's extra fields.
+    Functions must be module-level (they go to worker processes)."""
+
+    name: str  # "data allway": the summary's prefix
+    desc: str  # progress bar label
+    logger: str  # logger name
+    make_clip: Callable
+    skips: tuple
+    manifest: Callable
+
+
+def scenario_seed(seed: int, i: int) -> int:
+    return int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+
+
+_PROGRESS = None
+"""In pool workers: a queue of per-scenario events (1 = clip accepted, 0 = skipped) for the progress bar."""
+
+
+def _init_worker(q) -> None:
+    global _PROGRESS
+    _PROGRESS = q
+
+
+def _tick(ok: bool, on_clip=None) -> None:
+    if on_clip is not None:
+        on_clip(ok)
+    elif _PROGRESS is not None:
+        _PROGRESS.put(int(ok))
+
+
+def write_error(path: Path, e: OSError) -> AdmemoError:
+    why = "out of disk space" if getattr(e, "errno", None) == errno.ENOSPC or "No space left" in str(e) else "write failed"
+    return AdmemoError(f"{path}: {why} while writing the shard ({e}); finished shards are kept, "
+                       f"rerun the same command to resume")
+
+
+def done_shard(path: Path, info: Path, logger: logging.Logger = log) -> tuple[int, dict] | None:
+    """(accepted, skipped) of a finished shard, or None (with a warning) if it must be rebuilt."""
+    if not (info.exists() and path.exists()):
+        return None
+    try:
+        d = json.loads(info.read_text())
+        accepted, skipped = int(d["accepted"]), {str(k): int(v) for k, v in d["skipped"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        logger.warning("%s: unreadable shard record (%s); rebuilding the shard", info, e)
+        return None
+    try:
+        n = open_clip_file(path).metadata.num_rows
+    except AdmemoError as e:
+        logger.warning("%s; rebuilding the shard", e)
+        return None
+    if n != accepted:
+        logger.warning("%s: has %d clips but its record says %d; rebuilding the shard", path, n, accepted)
+        return None
+    return accepted, skipped
+
+
+def run_shard(recipe: Recipe, args, on_clip=None) -> tuple[int, int, dict]:
+    """Build shard ``k`` (scenarios k*shard_size ...) unless it is already done; returns (k, accepted, skipped)."""
+    k, cfg = args
+    logger = logging.getLogger(recipe.logger)
+    path = cfg.out / "shards" / f"shard-{k:05d}.parquet"
+    info = path.with_suffix(".json")
+    done = done_shard(path, info, logger)
+    if done is not None:
+        for _ in range(done[0]):
+            _tick(True, on_clip)
+        return k, done[0], done[1]
+    info.unlink(missing_ok=True)
+    skipped: Counter = Counter()
+    try:
+        with ClipWriter(path) as w:
+            for i in range(k * cfg.shard_size, (k + 1) * cfg.shard_size):
+                try:
+                    clip = recipe.make_clip(cfg.seed, i, cfg)
+                except recipe.skips as e:
+                    skipped[e.reason] += 1
+                    _tick(False, on_clip)
+                    continue
+                except (OSError, MemoryError):
+                    raise
+                except Exception as e:  # noqa: BLE001 - a bug or bad scenario must not lose the shard
+                    skipped[f"error:{type(e).__name__}"] += 1
+                    logger.warning("scenario %d (seed %d) failed: %s: %s", i, cfg.seed, type(e).__name__, e)
+                    _tick(False, on_clip)
+                    continue
+                w.write(clip)
+                _tick(True, on_clip)
+        tmp = info.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"accepted": w.count, "skipped": dict(skipped)}))
+        os.replace(tmp, info)  # the record appears only complete, after the shard itself
+    except OSError as e:
+        raise write_error(path, e) from e
+    return k, w.count, dict(skipped)
+
+
+def build(recipe: Recipe, cfg) -> dict:
+    """Build (or resume) the dataset; logs progress per clip and an end-of-job summary. Returns the manifest."""
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    (cfg.out / "shards").mkdir(exist_ok=True)
+    accepted, skipped, done = 0, Counter(), []
+    bar = tqdm(total=cfg.clips, desc=recipe.desc, unit="clip")
+    tried = [0, 0]  # scenarios seen, skipped (for the bar)
+
+    def on_clip(ok: bool) -> None:
+        tried[0] += 1
+        tried[1] += not ok
+        if ok and bar.n < cfg.clips:
+            bar.update(1)
+        bar.set_postfix(scenarios=tried[0], skipped=tried[1], refresh=False)
+
+    k_next = 0
+    ctx = mp.get_context("fork") if cfg.workers > 1 else None
+    q = ctx.Queue() if ctx else None
+    pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(q,)) if ctx else None
+    job = functools.partial(run_shard, recipe)
+
+    def drain() -> None:
+        while q is not None:
+            try:
+                on_clip(bool(q.get_nowait()))
+            except queue.Empty:
+                return
+
+    try:
+        while accepted < cfg.clips:
+            need = cfg.clips - accepted
+            n_shards = max(cfg.workers, int(np.ceil(need / (cfg.shard_size * 0.8))))
+            jobs = [(k, cfg) for k in range(k_next, k_next + n_shards)]
+            k_next += n_shards
+            if pool:
+                it = pool.imap(job, jobs)
+                results = []
+                while len(results) < len(jobs):
+                    try:
+                        results.append(it.next(timeout=0.2))
+                    except mp.TimeoutError:
+                        pass
+                    drain()
+            else:
+                results = [run_shard(recipe, j, on_clip) for j in jobs]
+            for k, n_ok, sk in results:
+                done.append(k)
+                accepted += n_ok
+                skipped.update(sk)
+            if k_next > 100 * (cfg.clips // cfg.shard_size + 1):
+                raise AdmemoError(f"{cfg.out}: accepted only {accepted} clips after {k_next} shards: {dict(skipped)}")
+        drain()
+    finally:
+        bar.close()
+        if pool:
+            pool.close()
+            pool.join()
+    return finalise(recipe, cfg, sorted(done), dict(skipped))
+
+
+def read_shard(recipe: Recipe, cfg, k: int) -> list:
+    """All clips of shard ``k``; a shard that turns out corrupt (checksums, truncation) is rebuilt once."""
+    path = cfg.out / "shards" / f"shard-{k:05d}.parquet"
+    try:
+        return list(read_clips(path))
+    except AdmemoError as e:
+        logging.getLogger(recipe.logger).warning("%s; rebuilding the shard", e)
+    path.unlink(missing_ok=True)
+    path.with_suffix(".json").unlink(missing_ok=True)
+    run_shard(recipe, (k, cfg))
+    return list(read_clips(path))
+
+
+def finalise(recipe: Recipe, cfg, shards: list[int], skipped: dict) -> dict:
+    """Write the first ``clips`` accepted clips (seed order) into the three splits, the manifest and the card."""
+    rng = np.random.default_rng(cfg.seed)
+    perm = rng.permutation(cfg.clips)
+    n_sft, n_rl = int(round(0.6 * cfg.clips)), int(round(0.2 * cfg.clips))
+    split_of = np.empty(cfg.clips, object)
+    split_of[perm[:n_sft]], split_of[perm[n_sft:n_sft + n_rl]], split_of[perm[n_sft + n_rl:]] = "sft", "rl", "test"
+
+    def assigned():
+        i = 0
+        for k in shards:
+            if i >= cfg.clips:
+                return
+            for clip in read_shard(recipe, cfg, k):
+                if i >= cfg.clips:
+                    return
+                yield split_of[i], clip
+                i += 1
+
+    counts = write_splits(cfg.out, [name for name, _ in SPLITS], assigned())
+    manifest = {"clips": cfg.clips, "seed": cfg.seed, "splits": counts, "skipped": skipped,
+                "attempted": len(shards) * cfg.shard_size, **recipe.manifest(cfg)}
+    tmp = cfg.out / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=2))
+    os.replace(tmp, cfg.out / "manifest.json")
+    write_card(cfg.out, manifest)  # README.md: dataset card, so datasets.load_dataset(out) gives sft / rl / test
+    summary = JobSummary(recipe.name)
+    for name in counts:
+        summary.wrote(f"{name} clips", cfg.out / f"{name}.parquet", counts[name])
+    summary.wrote("manifest", cfg.out / "manifest.json")
+    summary.tried = f"{manifest['attempted']} scenarios in {len(shards)} shards ({cfg.out / 'shards'})"
+    for reason, n in skipped.items():
+        summary.skip(reason, n)
+    summary.log(logging.getLogger(recipe.logger))
+    return manifest

@@ -1,0 +1,119 @@
+"""Dataset builder for the general-scene world: simulate -> curate (decision graph) -> render.
+
+``admemo data general --clips N --out DIR --seed S --workers W``: scenario ``i`` simulates with
+``SeedSequence([seed, i])`` (:mod:`admemo.sim.general`, one family per scenario), becomes a clip with
+tracks, light states, keyframes and their futures (``gen-<seed>-<i>``), is rendered, then curated by
+:func:`admemo.curation.graph.curate_clip` (memory, CoT, MCQ; ``--annotator rule`` answers from
+simulator ground truth, ``openai`` calls an OpenAI-compatible endpoint that looks at the frames).
+Frames: the all-way-stop world's rig (front camera every frame, side cameras ``world.side_frames``
+per keyframe), rendered at the keyframes the simulator set (the curation keeps them). ``--no-curate`` writes the uncurated clips (empty memory / CoT, no MCQ) for inspection.
+
+Sharding, resume, parallel workers, skip counting and the 60/20/20 splits are
+:mod:`admemo.data.builder`'s (as ``data allway``). Skips: ``event_missing:<family>`` (the scene
+did not show its defining event in the clip), the curation's reasons, ``error:<Type>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+from admemo.data import builder
+from admemo.data.builder import scenario_seed
+from admemo.sim.camera import default_rig
+from admemo.sim.general.render import TINY_SIZE, render_rig
+from admemo.sim.general.scenes import GeneralWorldConfig, scene_of, simulate
+from admemo.sim.general.world import SceneSkip, scenario_to_clip
+
+log = logging.getLogger("admemo.data.general")
+
+
+@dataclass
+class GeneralBuildConfig:
+    """``admemo data general``: build the general-driving dataset from the embedded general-scene world."""
+
+    out: Path = Path("data/general")
+    """Output directory (sft.parquet, rl.parquet, test.parquet, manifest.json)."""
+    clips: int = 1000
+    """Number of accepted clips to keep."""
+    seed: int = 0
+    """Seed of the scenario seeds (scenario i simulates with SeedSequence([seed, i]))."""
+    workers: int = 1
+    """Worker processes (shards run in parallel)."""
+    width: int = TINY_SIZE[0]
+    """Rendered frame width (pixels)."""
+    height: int = TINY_SIZE[1]
+    """Rendered frame height (pixels)."""
+    shard_size: int = 50
+    """Scenario seeds per shard (the unit of resume and of parallel work)."""
+    curate: bool = True
+    """Curate memory / CoT / MCQ with the decision-graph pipeline (--no-curate: write uncurated clips)."""
+    annotator: Literal["rule", "openai"] = "rule"
+    """Annotator of the curation: 'rule' (simulator ground truth, offline) or 'openai' (an OpenAI-compatible endpoint)."""
+    endpoint: Optional[str] = None
+    """Base URL of the OpenAI-compatible endpoint (annotator 'openai')."""
+    model: Optional[str] = None
+    """Model name at the endpoint (annotator 'openai')."""
+    world: GeneralWorldConfig = field(default_factory=GeneralWorldConfig)
+    """The simulated world (families, speeds, clip length, cameras)."""
+
+    def __post_init__(self):
+        from admemo.cli import checks
+        checks.at_least(self, 1, "clips", "workers", "width", "height", "shard_size")
+
+    def run(self) -> dict:
+        return build(self)
+
+
+_ANNOTATOR: dict = {}
+"""Per process: the annotator of the running build, made once (key: annotator, endpoint, model)."""
+
+
+def _annotator(cfg: GeneralBuildConfig):
+    from admemo.curation.graph.annotators import make_annotator
+
+    key = (cfg.annotator, cfg.endpoint, cfg.model)
+    if key not in _ANNOTATOR:
+        kw = {k: v for k, v in (("endpoint", cfg.endpoint), ("model", cfg.model)) if v is not None}
+        _ANNOTATOR.clear()
+        _ANNOTATOR[key] = make_annotator(cfg.annotator, **kw)
+    return _ANNOTATOR[key]
+
+
+def tracks_clip(seed: int, i: int, cfg: GeneralBuildConfig):
+    """Scenario ``i`` of ``seed`` as an uncurated tracks-only clip (no frames); raises SceneSkip."""
+    sc = simulate(scenario_seed(seed, i), cfg.world)
+    return scenario_to_clip(sc, f"gen-{seed}-{i:06d}", scene_of(sc.family))
+
+
+def make_clip(seed: int, i: int, cfg: GeneralBuildConfig):
+    """Simulate, curate (unless ``--no-curate``) and render scenario ``i``; raises a counted skip."""
+    clip = tracks_clip(seed, i, cfg)
+    rig = default_rig(cfg.width, cfg.height, cfg.world.cameras, cfg.world.side_frames)
+    cams, fpc = render_rig(clip, rig)  # before the curation: a VLM annotator looks at the frames
+    clip = dataclasses.replace(clip, cameras=cams, meta=dict(clip.meta, frames_per_camera=fpc))
+    if cfg.curate:
+        from admemo.curation.graph import curate_clip
+        clip = curate_clip(clip, _annotator(cfg), cfg.out / "curation")
+    return clip.validate()
+
+
+def _manifest(cfg: GeneralBuildConfig) -> dict:
+    return {"frame_size": [cfg.width, cfg.height], "world": dataclasses.asdict(cfg.world), "curated": cfg.curate,
+            "annotator": cfg.annotator if cfg.curate else None, "generator": "admemo.sim.general"}
+
+
+def recipe(cfg: GeneralBuildConfig) -> builder.Recipe:
+    skips: tuple = (SceneSkip,)
+    if cfg.curate:
+        from admemo.curation.graph import CurationSkip
+        skips += (CurationSkip,)
+    return builder.Recipe("data general", "general-scene clips", "admemo.data.general", make_clip, skips, _manifest)
+
+
+def build(cfg: GeneralBuildConfig) -> dict:
+    """Build (or resume) the dataset; logs progress per clip and an end-of-job summary. Returns the manifest."""
+    return builder.build(recipe(cfg), cfg)

@@ -1,0 +1,6 @@
+"""The embedded general-scene world (issue 11; docs/general.md): scene families where the past matters.
+
+:mod:`.scenes` (families, categories, config, ``simulate``), :mod:`.world` (the 10 Hz loop, Scenario ->
+Clip), :mod:`.road` (maps), :mod:`.agents` (movers, lights), :mod:`.render` (frames),
+:mod:`.visibility` (visible pixel areas with occlusion), :mod:`.groundtruth` (map tests for annotators).
+"""

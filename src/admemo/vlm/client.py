@@ -1,0 +1,251 @@
+"""One client for any OpenAI-compatible chat-completions endpoint (vLLM, SGLang, a hosted API).
+
+Built on the official ``openai`` package (the optional extra ``admemo[openai]``, imported only when
+a client is made). What it adds:
+
+- **Key**: read from the environment variable ``api_key_env`` (default ``OPENAI_API_KEY``) only. It
+  is sent in the ``Authorization`` header and nowhere else: never logged, never in the cache, the
+  accounting or any error text (:meth:`VLMClient.scrub` removes it from server text we pass on).
+- **Timeouts and retries**: the openai client's per-request ``timeout`` (``timeout_s``); 429, 5xx,
+  timeouts and connection errors are retried up to ``max_retries`` times, waiting the server's
+  ``Retry-After`` / ``retry-after-ms`` when given (up to 120 s), else ``backoff_s * 2**attempt`` (at most
+  ``max_backoff_s``); other 4xx fail at once. Departure from "use the client's max_retries": the
+  openai client's own retry loop is switched off (``max_retries=0``) because its backoff (0.5-8 s)
+  cannot be configured and it does not report retries across the supported versions (>= 1.30);
+  this loop behaves the same way and counts every retry (:attr:`VLMClient.stats`). A request that
+  still fails raises :class:`EndpointError` (the endpoint is unusable: stop the job).
+- **Concurrency**: at most ``concurrency`` requests in flight per client (a semaphore, held only
+  while a request is on the wire, not during backoff); :meth:`VLMClient.map` runs work items on a
+  thread pool of that size.
+- **Disk cache** (:mod:`admemo.vlm.cache`): a reply whose body is a chat completion is stored under
+  the hash of the request, so a re-run sends 0 requests. Malformed reply bodies are not cached.
+- **Accounting** (:mod:`admemo.vlm.accounting`): prompt/completion tokens per call and totals, and
+  cost from ``price_prompt_per_mtok`` / ``price_completion_per_mtok`` (US$ per 1M tokens).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Literal
+
+from admemo.errors import AdmemoError
+from admemo.vlm.accounting import Accounting, Prices, Usage
+from admemo.vlm.cache import RequestCache, request_key
+from admemo.vlm.messages import json_schema_format
+
+log = logging.getLogger(__name__)
+
+MAX_RETRY_AFTER_S = 120.0
+"""A server's Retry-After is honoured up to this (it is not capped by ``max_backoff_s``)."""
+
+
+class EndpointError(AdmemoError):
+    """The endpoint failed after the retries (or refused the request): names the URL and the status."""
+
+
+class MalformedReply(AdmemoError):
+    """The reply body is not a chat completion with a text ``choices[0].message.content``.
+
+    ``reply``: the start of the body (2000 characters, scrubbed of the key) when the client raised it."""
+
+    reply: str = ""
+
+
+@dataclass(frozen=True)
+class VLMConfig:
+    """An endpoint and how to call it. Prices are US$ per 1M tokens (0 = free, e.g. your own vLLM)."""
+
+    base_url: str
+    """e.g. http://localhost:8000/v1"""
+    model: str
+    """The model name the endpoint serves (vLLM: ``--served-model-name``, default the HF repo id)."""
+    api_key_env: str = "OPENAI_API_KEY"
+    """Environment variable holding the key (servers without auth accept any value, e.g. EMPTY)."""
+    timeout_s: float = 60.0
+    max_retries: int = 4
+    backoff_s: float = 1.0
+    max_backoff_s: float = 30.0
+    concurrency: int = 4
+    cache_dir: Path | None = None
+    """Reply cache folder; None = no cache."""
+    temperature: float = 0.0
+    top_p: float | None = None
+    max_tokens: int = 1024
+    max_tokens_param: Literal["max_tokens", "max_completion_tokens"] = "max_tokens"
+    """Hosted reasoning models want ``max_completion_tokens``; vLLM / SGLang accept both."""
+    seed: int | None = None
+    price_prompt_per_mtok: float = 0.0
+    price_completion_per_mtok: float = 0.0
+
+
+@dataclass(frozen=True)
+class Completion:
+    """One answered request: the message text, its tokens, whether the cache answered, its cache key."""
+
+    content: str
+    usage: Usage
+    cached: bool
+    key: str
+    finish_reason: str | None = None
+
+
+def require_openai():
+    """The ``openai`` module, or an AdmemoError saying how to install it."""
+    try:
+        import openai
+    except ImportError:
+        raise AdmemoError("the openai backend needs the `openai` package: pip install 'admemo[openai]'") from None
+    return openai
+
+
+def parse_reply(text: str) -> tuple[str, Usage | None, str | None]:
+    """``(content, usage, finish_reason)`` of a chat-completions reply body; MalformedReply otherwise."""
+    try:
+        d = json.loads(text)
+    except ValueError:
+        raise MalformedReply(f"not JSON: {text[:80]!r}") from None
+    try:
+        choice = d["choices"][0]
+        content = choice["message"]["content"]
+    except (KeyError, IndexError, TypeError):
+        raise MalformedReply(f"no choices[0].message.content in {text[:120]!r}") from None
+    if not isinstance(content, str):
+        refusal = choice["message"].get("refusal") if isinstance(choice["message"], dict) else None
+        raise MalformedReply(f"choices[0].message.content is {type(content).__name__}, not text"
+                             + (f" (refusal: {str(refusal)[:120]!r})" if refusal else ""))
+    return content, Usage.from_reply(d), choice.get("finish_reason")
+
+
+class VLMClient:
+    """Requests to one endpoint; thread-safe (share one client between worker threads)."""
+
+    def __init__(self, cfg: VLMConfig):
+        openai = require_openai()
+        key = os.environ.get(cfg.api_key_env)
+        if not key:
+            raise AdmemoError(f"the openai backend reads its API key from the environment variable {cfg.api_key_env}, "
+                              "which is not set (local servers without auth accept any value, e.g. EMPTY)")
+        self.cfg = cfg
+        self._key = key
+        self._openai = openai
+        self._client = openai.OpenAI(base_url=cfg.base_url, api_key=key, timeout=cfg.timeout_s, max_retries=0)
+        self._sem = threading.BoundedSemaphore(max(1, cfg.concurrency))
+        self._lock = threading.Lock()
+        self.cache = RequestCache(cfg.cache_dir) if cfg.cache_dir is not None else None
+        self.stats: Counter = Counter()
+        """requests (sent), retries, failures, cache_hits, malformed."""
+        self.accounting = Accounting(Prices(cfg.price_prompt_per_mtok, cfg.price_completion_per_mtok))
+
+    # -- building requests ------------------------------------------------------------------------
+    def body(self, messages: list[dict], schema: dict | None = None, schema_name: str = "output", **sampling) -> dict:
+        """The request body: model, messages, the config's sampling (``sampling`` overrides it; a None
+        value drops a field) and, with ``schema``, a JSON-schema ``response_format``."""
+        c = self.cfg
+        s = {"temperature": c.temperature, "top_p": c.top_p, c.max_tokens_param: c.max_tokens, "seed": c.seed}
+        s.update(sampling)
+        body = {"model": c.model, "messages": messages, **{k: v for k, v in s.items() if v is not None}}
+        if schema is not None:
+            body["response_format"] = json_schema_format(schema, schema_name)
+        return body
+
+    def key(self, body: dict) -> str:
+        return request_key(self.cfg.base_url, body)
+
+    def scrub(self, text) -> str:
+        """``text`` with the API key replaced by ``***`` (keys shorter than 8 characters are no secret)."""
+        text = str(text)
+        return text.replace(self._key, "***") if len(self._key) >= 8 else text
+
+    def count(self, what: str, n: int = 1) -> None:
+        with self._lock:
+            self.stats[what] += n
+
+    # -- sending ----------------------------------------------------------------------------------
+    def post(self, body: dict) -> str:
+        """The reply body text of one request, with the retries of the module docstring."""
+        o, c = self._openai, self.cfg
+        extra = {k: v for k, v in body.items() if k not in ("model", "messages")}
+        for attempt in range(c.max_retries + 1):
+            hint = None
+            try:
+                with self._sem:
+                    self.count("requests")
+                    r = self._client.chat.completions.with_raw_response.create(
+                        model=body["model"], messages=body["messages"], extra_body=extra)
+                return r.http_response.text
+            except o.APIStatusError as e:
+                if e.status_code != 429 and e.status_code < 500:
+                    self.count("failures")
+                    raise EndpointError(f"{c.base_url}: HTTP {e.status_code}: {self.scrub(e.message)[:300]}") from None
+                why, hint = f"HTTP {e.status_code}", _retry_after_s(e.response.headers)
+            except o.APITimeoutError:
+                why = f"timeout after {c.timeout_s} s"
+            except o.APIConnectionError as e:
+                why = f"connection error ({self.scrub(e)[:200]})"
+            if attempt == c.max_retries:
+                self.count("failures")
+                raise EndpointError(f"{c.base_url}: {why}, still failing after {c.max_retries} retries") from None
+            self.count("retries")
+            wait = min(MAX_RETRY_AFTER_S, hint) if hint is not None else min(c.max_backoff_s, c.backoff_s * 2 ** attempt)
+            log.info("%s: %s; retry %d/%d in %.2f s", c.base_url, why, attempt + 1, c.max_retries, wait)
+            time.sleep(wait)
+        raise AssertionError("unreachable")
+
+    def complete(self, body: dict, label: str = "") -> Completion:
+        """The completion of ``body``: from the cache if there, else sent (and cached if well formed).
+
+        Raises EndpointError (endpoint unusable) or MalformedReply (counted in ``stats["malformed"]``,
+        not cached; its message is scrubbed of the key)."""
+        key = self.key(body)
+        reply = self.cache.get(key) if self.cache is not None else None
+        cached = reply is not None
+        if cached:
+            self.count("cache_hits")
+        else:
+            reply = self.scrub(self.post(body))
+        try:
+            content, usage, finish = parse_reply(reply)
+        except MalformedReply as e:
+            self.count("malformed")
+            err = MalformedReply(f"{self.cfg.base_url} ({label or 'request'}): malformed reply: {self.scrub(e)}")
+            err.reply = reply[:2000]
+            raise err from None
+        if usage is None:
+            self.count("no_usage")
+        self.accounting.record(usage or Usage(), cached, label)
+        if self.cache is not None and not cached:
+            self.cache.put(key, reply, self.cfg.model)
+        return Completion(content, usage or Usage(), cached, key, finish)
+
+    def map(self, fn: Callable, items: list) -> list:
+        """``[fn(x) for x in items]`` on ``concurrency`` threads, in order (the first exception propagates)."""
+        if len(items) <= 1 or self.cfg.concurrency <= 1:
+            return [fn(x) for x in items]
+        with ThreadPoolExecutor(self.cfg.concurrency) as ex:
+            return list(ex.map(fn, items))
+
+    def log_summary(self, who: str = "vlm") -> None:
+        for line in self.accounting.lines(who):
+            log.info(line)
+        if self.stats["retries"] or self.stats["malformed"]:
+            log.info("%s: %d retries, %d malformed replies", who, self.stats["retries"], self.stats["malformed"])
+
+
+def _retry_after_s(headers) -> float | None:
+    """Seconds from ``retry-after-ms`` or ``retry-after`` (a number; HTTP dates are ignored)."""
+    for name, scale in (("retry-after-ms", 1e-3), ("retry-after", 1.0)):
+        v = headers.get(name) if headers is not None else None
+        try:
+            if v is not None and float(v) >= 0:
+                return float(v) * scale
+        except ValueError:
+            continue
+    return None

@@ -1,0 +1,54 @@
+"""`admemo data general`: parallel / resumable / deterministic build, stats and show on general datasets."""
+
+import hashlib
+import importlib.util
+import json
+
+import pytest
+
+from admemo.cli.main import main
+from admemo.schema import clip_ids, read_clips
+
+
+def _digest(d):
+    return {s: hashlib.sha256((d / f"{s}.parquet").read_bytes()).hexdigest() for s in ("sft", "rl", "test")}
+
+
+def test_build_resume_determinism_stats_show(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = ["--clips", "6", "--seed", "2", "--shard-size", "4", "--no-curate"]
+    assert main(["data", "general", "--out", str(a), *args, "--workers", "2"]) == 0
+    man = json.loads((a / "manifest.json").read_text())
+    assert man["splits"] == {"sft": 4, "rl": 1, "test": 1} and man["curated"] is False
+    ids = [set(clip_ids(a / f"{s}.parquet")) for s in ("sft", "rl", "test")]
+    assert not (ids[0] & ids[1] or ids[0] & ids[2] or ids[1] & ids[2])
+    assert main(["data", "general", "--out", str(b), *args]) == 0  # one worker: same bytes
+    assert _digest(a) == _digest(b)
+    for s in ("sft", "rl", "test"):
+        (b / f"{s}.parquet").unlink()
+    sorted((b / "shards").glob("*.parquet"))[-1].unlink()
+    assert main(["data", "general", "--out", str(b), *args]) == 0  # resume
+    assert _digest(a) == _digest(b)
+    clip = next(read_clips(a / "sft.parquet"))
+    assert clip.clip_id.startswith("gen-2-") and clip.meta["generator"] == "admemo.sim.general"
+    assert [c.name for c in clip.cameras] == ["camera_front_wide_120fov", "camera_cross_left_120fov",
+                                              "camera_cross_right_120fov"]
+    assert clip.cameras[0].index_at(clip.ego.t_s[clip.keyframes[0].index] - 0.3) == 0
+    capsys.readouterr()
+    assert main(["data", "stats", str(a)]) == 0
+    out = capsys.readouterr().out
+    st = json.loads((a / "stats.json").read_text())
+    assert st["clips"] == 6 and sum(st["families"].values()) == 6 and st["questions"] == {"none": 6}
+    assert "car" in st["agents_per_class"] and st["keyframes_per_clip_mean"] >= 18
+    assert "scene category" in out and (a / "stats_general.png").stat().st_size > 1000
+    assert main(["data", "show", str(a), clip.clip_id]) == 0
+    assert (a / f"show_{clip.clip_id}.png").stat().st_size > 1000
+
+
+@pytest.mark.skipif(importlib.util.find_spec("admemo.curation.graph") is None,
+                    reason="the decision-graph curation (admemo.curation.graph) has not landed")
+def test_curated_build_with_the_rule_annotator(tmp_path):
+    out = tmp_path / "c"
+    assert main(["data", "general", "--out", str(out), "--clips", "3", "--shard-size", "4", "--seed", "1"]) == 0
+    clips = [c for s in ("sft", "rl", "test") for c in read_clips(out / f"{s}.parquet")]
+    assert all(c.mcq is not None and any(k.memory for k in c.keyframes) for c in clips)
