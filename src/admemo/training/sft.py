@@ -14,6 +14,7 @@ Departure from the paper: the tiny preset replaces Table 7's values for CPU (doc
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import logging
@@ -266,19 +267,29 @@ def train_sft(cfg: SFTConfig) -> Path:
         epoch, b = divmod(step, steps_per_epoch)
         order = epoch_order(cfg, epoch, len(index), lengths)
         batch = [sample(*index[i]) for i in order[b * cfg.batch_size:(b + 1) * cfg.batch_size]]
-        batch += rehearsal(model, cfg, step)
-        local = batch[rank::world]
+        extra = rehearsal(model, cfg, step)
+        # the rehearsal samples go through their own forward pass (own padding), so they do not pad the
+        # length-grouped clip batch up to their length; gradients add up before the one optimiser step
+        parts = [p for p in (batch[rank::world], extra[rank::world]) if p]
+        local = [s for p in parts for s in p]
         ntok_local = torch.tensor(float(sum(len(model.encode_response(s.target)) for s in local)), device=dev)
         ntok = ntok_local.clone()
         if world > 1:
             torch.distributed.all_reduce(ntok)
-        with amp:
-            logp, mask = (ddp or model)([s.prompt for s in local], [model.encode_response(s.target) for s in local])
-        w = torch.tensor([s.weight for s in local], device=dev, dtype=logp.dtype)
-        nll = -(logp * mask).sum(1)
-        loss = (w * nll).sum() / ntok * world  # DDP averages gradients over ranks
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss, per_tok = torch.zeros((), device=dev), []
+        for j, part in enumerate(parts):
+            sync = ddp.no_sync() if ddp is not None and j < len(parts) - 1 else contextlib.nullcontext()
+            with sync:
+                with amp:
+                    logp, mask = (ddp or model)([s.prompt for s in part], [model.encode_response(s.target) for s in part])
+                w = torch.tensor([s.weight for s in part], device=dev, dtype=logp.dtype)
+                nll = -(logp * mask).sum(1)
+                part_loss = (w * nll).sum() / ntok * world  # DDP averages gradients over ranks
+                part_loss.backward()
+            loss = loss + part_loss.detach()
+            per_tok.append((nll / mask.sum(1).clamp(min=1)).detach())
+        per_tok = torch.cat(per_tok)
         gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
         sched.step()
@@ -289,7 +300,6 @@ def train_sft(cfg: SFTConfig) -> Path:
         if logger:
             with torch.no_grad():
                 kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa", "text_vqa")}
-                per_tok = (nll / mask.sum(1).clamp(min=1)).detach()
                 logger.log(step, {"loss": float(loss_all), "grad_norm": float(gn),
                                   "lr": sched.get_last_lr()[-1], "tokens_per_s": float(ntok) * step / (time.perf_counter() - t0),
                                   "step_s": time.perf_counter() - t_step,
