@@ -1,11 +1,11 @@
-"""SFT with length-grouped batches vs random batches (issue 10 item 8), side by side in one run.
+"""SFT with length-sorted micro-batches vs one padded pass per batch (issue 10 item 8), side by side in one run.
 
     python benchmarks/bench_padding.py [--data DIR] [--steps 12] [--repeats 2]
 
-Prints, for the tiny preset on the same data: the tokens the model processes per real token (padding
-overhead) for both batchings over one epoch's order, and the mean seconds per optimiser step of short SFT
-runs, alternated (plain, grouped, plain, grouped, ...) so that machine noise hits both alike; the ratio is
-the claim, not the absolute times. The first step of each run (warm-up) is left out.
+Prints, for the tiny preset on the same data (same batches: micro-batching changes only the padding): the
+length units processed per real unit (padding overhead) with 1 and 4 micro-batches over one epoch, and the
+mean seconds per optimiser step of short SFT runs, alternated (1, 4, 1, 4, ...) so that machine noise hits
+both alike; the ratio is the claim, not the absolute times. The first step of each run (warm-up) is left out.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 from admemo.data.allway import BuildConfig, build
 from admemo.schema.io import read_clips
 from admemo.training.samples import count_samples, sample_lengths
-from admemo.training.sft import SFTConfig, build_model, epoch_order, spec_for, train_sft
+from admemo.training.sft import SFTConfig, build_model, micro_split, spec_for, train_sft
 
 TINY = dict(hidden_size=96, num_layers=3, num_heads=4, intermediate_size=256)
 
@@ -37,9 +37,14 @@ def pad_ratio(cfg: SFTConfig) -> float:
     spec = spec_for(build_model(cfg, clips[:4]), cfg.memory_mode, cfg.window)
     lengths = np.array([n for c in clips for n in sample_lengths(spec, c, cfg.c1, cfg.c2)])
     assert len(lengths) == sum(count_samples(spec, c, cfg.c1, cfg.c2) for c in clips)
-    order = epoch_order(cfg, 0, len(lengths), list(lengths) if cfg.group_by_length else None)
-    b = [lengths[order[i:i + cfg.batch_size]] for i in range(0, len(order) - cfg.batch_size + 1, cfg.batch_size)]
-    return sum(len(x) * x.max() for x in b) / sum(x.sum() for x in b)
+    order = np.random.default_rng([cfg.seed, 0]).permutation(len(lengths))
+    real = padded = 0
+    for i in range(0, len(order) - cfg.batch_size + 1, cfg.batch_size):
+        chosen = order[i:i + cfg.batch_size]
+        for part in micro_split(list(chosen), [lengths[j] for j in chosen], cfg.micro_batches):
+            x = lengths[part]
+            real, padded = real + x.sum(), padded + len(x) * x.max()
+    return padded / real
 
 
 def main():
@@ -52,7 +57,7 @@ def main():
         d = Path(d)
         data = a.data or (build(BuildConfig(out=d / "data", clips=40, seed=2)) and d / "data")
         cfgs = {g: SFTConfig.tiny_preset(data=data, out=d / f"sft_{g}", max_steps=a.steps, tiny=TINY, window=20,
-                                         group_by_length=g) for g in (False, True)}
+                                         micro_batches=4 if g else 1) for g in (False, True)}
         pads = {g: pad_ratio(c) for g, c in cfgs.items()}
         secs: dict[bool, list[float]] = {False: [], True: []}
         for r in range(a.repeats):
@@ -61,10 +66,10 @@ def main():
                 train_sft(SFTConfig(**{**c.__dict__, "out": out}))
                 secs[g].append(step_seconds(out))
         plain, grouped = np.mean(secs[False]), np.mean(secs[True])
-        print(f"padded/real length: random batches {pads[False]:.2f}, grouped {pads[True]:.2f} "
+        print(f"padded/real length: one pass {pads[False]:.2f}, 4 micro-batches {pads[True]:.2f} "
               f"(ratio {pads[False] / pads[True]:.2f}x)")
-        print(f"s per SFT step (batch 32, {a.steps - 1} steps x {a.repeats} alternated runs): random {plain:.3f}, "
-              f"grouped {grouped:.3f} -> speed-up {plain / grouped:.2f}x")
+        print(f"s per SFT step (batch 32, {a.steps - 1} steps x {a.repeats} alternated runs): one pass {plain:.3f}, "
+              f"4 micro-batches {grouped:.3f} -> speed-up {plain / grouped:.2f}x")
 
 
 if __name__ == "__main__":

@@ -73,7 +73,7 @@ PRESETS = {
     # generated text VQA (text_vqa) in length-grouped batches, the learnability check and the closed loop on a few
     # clips. Measured (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference
     # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 87.5% vs 27.5% for no memory.
-    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, group_by_length=True),
+    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                     pretrain=dict(steps=1000, curriculum=0.5),
                     rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
@@ -82,7 +82,7 @@ PRESETS = {
                     closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
     # CPU, about an hour on 2 cores (not yet measured end to end): text pretraining first (admemo train text), then
     # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
-    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, group_by_length=True),
+    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                        rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,

@@ -55,7 +55,7 @@ def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0
 
 def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0) -> list[int]:
     """A cheap length key (characters of memory + question + target text; no prompts built, no frames
-    decoded) of each of ``clip_samples(...)``'s samples, in the same order, for grouping batches by length.
+    decoded) of each of ``clip_samples(...)``'s samples, in the same order, for length-sorted micro-batches.
     The fixed parts of a prompt (frames, history, instructions) are the same for every sample of a kind."""
     writes_memory = spec.memory_mode in ("ours", "reference")
     out = []
@@ -70,25 +70,6 @@ def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.
         mem = sum(len(e or "") + 10 for e in prompt_memory(spec, clip, len(clip.keyframes)))
         out.append(mem + len(q.question) + sum(len(o) + 4 for o in q.options) + len(answer_target(clip)))
     return out
-
-
-def group_by_length(order, lengths, batch_size: int, rng, mega: int = 50):
-    """Reorder a shuffled sample order so that batches hold samples of similar length (fewer pad tokens).
-
-    As ``transformers``' ``LengthGroupedSampler``: split ``order`` into mega-batches of ``mega * batch_size``
-    samples, sort each by ``lengths`` (longest first) and cut it into batches; then the batches are shuffled
-    with ``rng`` (so long batches do not come at a fixed period). Returns a new order (a permutation of
-    ``order``); every sample still appears once per epoch."""
-    import numpy as np
-    order = np.asarray(order)
-    lengths = np.asarray(lengths)
-    size = mega * batch_size
-    grouped = np.concatenate([chunk[np.argsort(-lengths[chunk], kind="stable")]
-                              for chunk in (order[i:i + size] for i in range(0, len(order), size))])
-    batches = [grouped[i:i + batch_size] for i in range(0, len(grouped), batch_size)]
-    full = [b for b in batches if len(b) == batch_size]
-    rest = [b for b in batches if len(b) != batch_size]  # a short last batch stays last (it is dropped)
-    return np.concatenate([full[i] for i in rng.permutation(len(full))] + rest) if full else grouped
 
 
 def corpus(spec_modes: list[AgentSpec], clips: list[Clip]) -> Iterator[str]:

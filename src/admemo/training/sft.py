@@ -38,7 +38,7 @@ from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.schema.io import SkipReport, read_clips
 from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
                                     seed_everything, set_rng_state)
-from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples, group_by_length, sample_lengths
+from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples, sample_lengths
 
 log = logging.getLogger(__name__)
 
@@ -89,11 +89,15 @@ class SFTConfig:
     """Memory-writing weight (1 for general driving, 0 for all-way stop)."""
     c2: float = 10.0
     """VQA weight."""
-    group_by_length: bool = False
-    """Batches of samples of similar length (as ``transformers``' ``group_by_length``: sorted within
-    mega-batches of 50 batches, batch order shuffled): on the embedded world's SFT data random batches
-    carry ~2.2x as many (padded) tokens as real ones, grouped ones ~1.07x (benchmarks/bench_padding.py).
-    Changes which samples share a batch, so runs with and without it differ."""
+    micro_batches: int = 1
+    """Forward each batch in this many micro-batches of samples of similar length (the batch sorted by a cheap
+    length key, cut into equal parts), each with its own padding; gradients add up before the one optimiser
+    step and the loss is normalised by the whole batch's token count, so the update is the one of a single
+    pass (up to float rounding): only the padding goes. On the embedded world's SFT data a random batch of 32
+    carries ~2.1x as many (padded) tokens as real ones (benchmarks/bench_padding.py). Unlike transformers'
+    ``group_by_length`` it does not change which samples share a batch: sorting whole batches by length
+    grouped samples of one kind of behaviour together and made driving worse (measured: Avg. ADE 4.32 vs
+    2.05 m, no memory, quick data)."""
     text_vqa: int = 0
     """Generated text-only VQA samples added to every batch, with weight c2 (0 = none; not in the paper):
     episodes of :mod:`admemo.training.pretrain` (reference memory, no frames, the full question mix), drawn
@@ -119,7 +123,7 @@ class SFTConfig:
     def __post_init__(self):
         from admemo.cli import checks
         checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
-        checks.at_least(self, 1, "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
+        checks.at_least(self, 1, "micro_batches", "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
         checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2")
         checks.unit_closed(self, "min_lr_factor")
         if not all(0 <= b < 1 for b in self.betas):
@@ -184,11 +188,13 @@ def data_cameras(clip, cameras: tuple[str, ...] | None = None,
     return names, tuple(int(declared.get(n, FRAMES_PER_KEYFRAME)) for n in names)
 
 
-def epoch_order(cfg: SFTConfig, epoch: int, n: int, lengths: list[int] | None) -> np.ndarray:
-    """The sample order of one epoch: a permutation seeded by (seed, epoch), grouped by length when asked."""
-    rng = np.random.default_rng([cfg.seed, epoch])
-    order = rng.permutation(n)
-    return order if lengths is None else group_by_length(order, lengths, cfg.batch_size, rng)
+def micro_split(samples: list, lengths: list[int] | None, k: int) -> list[list]:
+    """``samples`` sorted by ``lengths`` (longest first) and cut into ``k`` near-equal micro-batches; one part
+    (the samples as given) when ``k`` is 1 or there are no lengths."""
+    if k <= 1 or lengths is None or len(samples) <= 1:
+        return [samples] if samples else []
+    idx = np.argsort(-np.asarray(lengths), kind="stable")
+    return [[samples[i] for i in part] for part in np.array_split(idx, min(k, len(samples))) if len(part)]
 
 
 def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
@@ -230,7 +236,7 @@ def train_sft(cfg: SFTConfig) -> Path:
     model.to(dev)
     frames = [ClipFrames(c) for c in clips]
     index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, cfg.c1, cfg.c2))]
-    lengths = [n for c in clips for n in sample_lengths(spec, c, cfg.c1, cfg.c2)] if cfg.group_by_length else None
+    lengths = [n for c in clips for n in sample_lengths(spec, c, cfg.c1, cfg.c2)] if cfg.micro_batches > 1 else None
     if lengths is not None and len(lengths) != len(index):
         raise AssertionError(f"sample_lengths gave {len(lengths)} lengths for {len(index)} samples")
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
@@ -265,12 +271,14 @@ def train_sft(cfg: SFTConfig) -> Path:
     while step < total:
         t_step = time.perf_counter()
         epoch, b = divmod(step, steps_per_epoch)
-        order = epoch_order(cfg, epoch, len(index), lengths)
-        batch = [sample(*index[i]) for i in order[b * cfg.batch_size:(b + 1) * cfg.batch_size]]
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
+        chosen = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
+        batch = [sample(*index[i]) for i in chosen]
         extra = rehearsal(model, cfg, step)
-        # the rehearsal samples go through their own forward pass (own padding), so they do not pad the
-        # length-grouped clip batch up to their length; gradients add up before the one optimiser step
-        parts = [p for p in (batch[rank::world], extra[rank::world]) if p]
+        # micro-batches of similar length and the rehearsal samples go through their own forward passes (own
+        # padding); gradients add up before the one optimiser step, the loss is normalised by the batch's tokens
+        parts = micro_split(batch[rank::world], None if lengths is None else [lengths[i] for i in chosen[rank::world]],
+                            cfg.micro_batches) + ([extra[rank::world]] if extra[rank::world] else [])
         local = [s for p in parts for s in p]
         ntok_local = torch.tensor(float(sum(len(model.encode_response(s.target)) for s in local)), device=dev)
         ntok = ntok_local.clone()
