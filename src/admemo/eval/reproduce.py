@@ -72,9 +72,11 @@ PRESETS = {
     # CPU, <= 15 min on 2 cores: text pretraining (a short one), every row of Tables 1-2 with SFT that rehearses the
     # generated text VQA (text_vqa) in length-grouped batches, the learnability check and the closed loop on a few
     # clips. Measured (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference
-    # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 87.5% vs 27.5% for no memory.
-    "quick": Preset(clips=100, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
-                    pretrain=dict(steps=1000, curriculum=0.5),
+    # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 84% vs 36% for no memory
+    # (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to stay within 15 min). The pretrained init costs
+    # driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new model; docs/design.md 8c).
+    "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
+                    pretrain=dict(steps=700, curriculum=0.5),
                     rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
