@@ -28,7 +28,7 @@ TINY = dict(hidden_size=96, num_layers=3, num_heads=4, intermediate_size=256)
 def step_seconds(run: Path) -> float:
     with open(run / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
-    return float(np.mean([float(r["step_s"]) for r in rows[1:]]))
+    return float(np.median([float(r["step_s"]) for r in rows[1:]]))  # median: robust to a noisy neighbour
 
 
 def pad_ratio(cfg: SFTConfig) -> float:

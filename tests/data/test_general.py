@@ -52,3 +52,29 @@ def test_curated_build_with_the_rule_annotator(tmp_path):
     assert main(["data", "general", "--out", str(out), "--clips", "3", "--shard-size", "4", "--seed", "1"]) == 0
     clips = [c for s in ("sft", "rl", "test") for c in read_clips(out / f"{s}.parquet")]
     assert all(c.mcq is not None and any(k.memory for k in c.keyframes) for c in clips)
+    # the dataset card describes the general world (not the all-way stop), stats count questions by kind
+    card = (out / "README.md").read_text()
+    assert "pretty_name: AD-Memo general driving" in card and "decision-graph pipeline" in card
+    assert "all-way" not in card.lower()
+    assert main(["data", "stats", str(out)]) == 0
+    st = json.loads((out / "stats.json").read_text())
+    assert st["questions"] == {"object": 3} and st["question_types"] == {"easy": 3}
+    assert st["verified_questions"]["object"] == 3 and set(st["verified_questions"]) <= {"object", "past_anchor", "multi_hop"}
+    # --no-use-graph: the decision-graph ablation on the same scenarios (same clips, other memory)
+    nog = tmp_path / "n"
+    assert main(["data", "general", "--out", str(nog), "--clips", "3", "--shard-size", "4", "--seed", "1",
+                 "--no-use-graph"]) == 0
+    assert json.loads((nog / "manifest.json").read_text())["use_graph"] is False
+    assert "without decision graphs" in (nog / "README.md").read_text()
+    other = {c.clip_id: c for s in ("sft", "rl", "test") for c in read_clips(nog / f"{s}.parquet")}
+    assert set(other) == {c.clip_id for c in clips}
+    assert all(other[c.clip_id].meta["use_graph"] is False and c.meta["use_graph"] is True for c in clips)
+
+
+def test_general_card_text_for_an_uncurated_manifest():
+    from admemo.data.card import card_text
+    text = card_text({"generator": "admemo.sim.general", "splits": {"sft": 3, "rl": 1, "test": 1}, "curated": False,
+                      "seed": 4, "frame_size": [160, 80], "world": {"families": ["cut_in"]}})
+    assert "general driving" in text and "`--no-curate`" in text and "`cut_in`" in text and "seed 4" in text
+    allway = card_text({"splits": {"sft": 3, "rl": 1, "test": 1}})
+    assert "all-way-stop" in allway and "general" not in allway.lower().split("---")[-1][:200]

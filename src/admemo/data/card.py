@@ -1,6 +1,7 @@
 """Dataset card of a data directory, so Hugging Face ``datasets`` (and the Hub) read it as three splits.
 
-``admemo data allway`` ends by writing ``OUT/README.md``: a YAML header whose ``configs:`` list
+``admemo data allway`` and ``admemo data general`` end by writing ``OUT/README.md`` (title and description
+of the world in the manifest's ``generator``): a YAML header whose ``configs:`` list
 names ``sft.parquet`` / ``rl.parquet`` / ``test.parquet`` explicitly (nothing else under ``OUT`` is
 data, whatever a glob would find), then a short description with the split sizes and the skip
 counts from ``manifest.json``. With it::
@@ -33,7 +34,9 @@ def card_text(manifest: dict) -> str:
         raise ValueError(f"manifest has no count for split(s) {missing}: {sorted(splits)}")
     n = sum(splits.values())
     size = "n<1K" if n < 1000 else "1K<n<10K" if n < 10_000 else "10K<n<100K" if n < 100_000 else "100K<n<1M"
-    yaml = ["---", "pretty_name: AD-Memo all-way-stop (embedded world)", "tags:", "- autonomous-driving",
+    general = manifest.get("generator") == "admemo.sim.general"
+    title = "AD-Memo general driving (embedded world)" if general else "AD-Memo all-way-stop (embedded world)"
+    yaml = ["---", f"pretty_name: {title}", "tags:", "- autonomous-driving",
             "- vision-language-action", "- synthetic", f"size_categories:\n- {size}", "configs:",
             "- config_name: default", "  data_files:"]
     for split, fname in SPLIT_FILES.items():
@@ -43,13 +46,15 @@ def card_text(manifest: dict) -> str:
     cams = manifest.get("world", {}).get("cameras") or ["the front camera"]
     skipped = manifest.get("skipped", {})
     skip_txt = ", ".join(f"{k} {v}" for k, v in sorted(skipped.items())) or "none"
-    body = f"""
-# AD-Memo all-way-stop clips
+    rig = f"the camera rig ({', '.join(f'`{c}`' for c in cams)}) at {w} x {h} px"
+    intro = _intro(manifest, rig) if general else f"""AD-Memo all-way-stop clips
 
 Simulated all-way-stop clips built by `admemo data allway` (seed {manifest.get('seed', '?')}): the embedded
 IDM world with first-come-first-served right of way, curated by the rule-based pipeline of the
 AD-Memo paper (App. D.1: states, memory, chain of thought, an arrival-order question) and rendered
-by the camera rig ({', '.join(f'`{c}`' for c in cams)}) at {w} x {h} px. One row per clip.
+by {rig}. One row per clip."""
+    body = f"""
+# {intro}
 
 | split | clips | use |
 |---|---|---|
@@ -78,6 +83,27 @@ with `T = len(ego_t_s)`, `A = len(agent_ids)`. Columns, units and frames: admemo
 Build provenance (world parameters, frame size, skip reasons): `manifest.json`.
 """
     return "\n".join(yaml) + "\n" + body
+
+
+def _intro(manifest: dict, rig: str) -> str:
+    """Title and description of a general-driving data directory (``admemo data general``)."""
+    fams = (manifest.get("world") or {}).get("families")
+    fam_txt = f" (families: {', '.join(f'`{f}`' for f in fams)})" if fams else ""
+    if manifest.get("curated") is False:
+        cur = "not curated (`--no-curate`: empty memory / CoT, no questions)"
+    else:
+        graph = "without decision graphs (`--no-use-graph`, the paper's ablation)" if manifest.get("use_graph") is False \
+            else "through decision graphs"
+        cur = (f"curated by the agentic decision-graph pipeline of the AD-Memo paper (App. D.2; annotator "
+               f"`{manifest.get('annotator', '?')}`), memory {graph}; every clip's verified questions (six options; "
+               "easy `object` for training, hard `past_anchor` / `multi_hop` for testing) are in `meta_json` "
+               "`questions`, the `mcq` column holds the first verified one")
+    return f"""AD-Memo general-driving clips
+
+Simulated general-driving clips built by `admemo data general` (seed {manifest.get('seed', '?')}): the embedded
+general-scene world{fam_txt}, one scene family per clip (`meta_json` `family`, `scene`: one of the paper's 15
+scene categories), traffic lights as agents with per-timestep colours (`agent_states`), {cur}; rendered by
+{rig}. One row per clip."""
 
 
 def write_card(out: str | os.PathLike, manifest: dict) -> Path:

@@ -6,7 +6,8 @@ tracks, light states, keyframes and their futures (``gen-<seed>-<i>``), is rende
 :func:`admemo.curation.graph.curate_clip` (memory, CoT, MCQ; ``--annotator rule`` answers from
 simulator ground truth, ``openai`` calls an OpenAI-compatible endpoint that looks at the frames).
 Frames: the all-way-stop world's rig (front camera every frame, side cameras ``world.side_frames``
-per keyframe), rendered at the keyframes the simulator set (the curation keeps them). ``--no-curate`` writes the uncurated clips (empty memory / CoT, no MCQ) for inspection.
+per keyframe), rendered at the keyframes the simulator set (the curation keeps them). ``--no-curate`` writes the uncurated clips (empty memory / CoT, no MCQ) for inspection;
+``--no-use-graph`` curates without decision graphs (the paper's ablation, App. E "The Necessity of Decision Graph").
 
 Sharding, resume, parallel workers, skip counting and the 60/20/20 splits are
 :mod:`admemo.data.builder`'s (as ``data allway``). Skips: ``event_missing:<family>`` (the scene
@@ -57,6 +58,9 @@ class GeneralBuildConfig:
     """Base URL of the OpenAI-compatible endpoint (annotator 'openai')."""
     model: Optional[str] = None
     """Model name at the endpoint (annotator 'openai')."""
+    use_graph: bool = True
+    """Build memory through decision graphs (App. D.2); --no-use-graph is the paper's decision-graph ablation
+    (memory describes every evidence, no graph; ``curate_clip(use_graph=False)``, ``meta["use_graph"]``)."""
     world: GeneralWorldConfig = field(default_factory=GeneralWorldConfig)
     """The simulated world (families, speeds, clip length, cameras)."""
 
@@ -97,13 +101,14 @@ def make_clip(seed: int, i: int, cfg: GeneralBuildConfig):
     clip = dataclasses.replace(clip, cameras=cams, meta=dict(clip.meta, frames_per_camera=fpc))
     if cfg.curate:
         from admemo.curation.graph import curate_clip
-        clip = curate_clip(clip, _annotator(cfg), cfg.out / "curation")
+        clip = curate_clip(clip, _annotator(cfg), cfg.out / "curation", use_graph=cfg.use_graph)
     return clip.validate()
 
 
 def _manifest(cfg: GeneralBuildConfig) -> dict:
     return {"frame_size": [cfg.width, cfg.height], "world": dataclasses.asdict(cfg.world), "curated": cfg.curate,
-            "annotator": cfg.annotator if cfg.curate else None, "generator": "admemo.sim.general"}
+            "annotator": cfg.annotator if cfg.curate else None, "generator": "admemo.sim.general",
+            "use_graph": cfg.use_graph if cfg.curate else None}
 
 
 def recipe(cfg: GeneralBuildConfig) -> builder.Recipe:

@@ -3,7 +3,8 @@
 All-way-stop datasets get App. D.1's statistics (:func:`clip_stats`); general-scene datasets
 (clips with ``meta["generator"] == "admemo.sim.general"``) get :func:`general_stats`: clips per
 family and scene category, agents per class, keyframes per clip, memory words per entry and
-questions by type (``meta["question_type"]``, when curated).
+questions by kind (``meta["question_kind"]``: object / past_anchor / multi_hop; "none" without an MCQ), by type
+(``meta["question_type"]``: easy / hard) and the verified kinds per clip (``meta["questions"]``).
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ def general_stats(clips) -> dict:
     """Statistics of general-scene clips (counts are over clips unless named per entry / per clip)."""
     n_kf = np.array([len(c.keyframes) for c in clips])
     fam, scene, var, agents, per_clip, q_type, events = Counter(), Counter(), Counter(), Counter(), Counter(), Counter(), Counter()
+    q_kind, verified = Counter(), Counter()
     for c in clips:
         f = c.meta.get("family", "?")
         fam[f] += 1
@@ -83,7 +85,9 @@ def general_stats(clips) -> dict:
         cls = Counter(c.agents.classes)
         agents.update(cls)
         per_clip.update({k: 1 for k in cls})
+        q_kind["none" if c.mcq is None else str(c.meta.get("question_kind", "mcq"))] += 1
         q_type["none" if c.mcq is None else str(c.meta.get("question_type", "mcq"))] += 1
+        verified.update(list(c.meta.get("questions") or {}))
         events.update(e["kind"] for e in c.meta.get("events", []))
     words = np.array([len(k.memory.split()) for c in clips for k in c.keyframes], float)
     filled = words[words > 0]
@@ -95,7 +99,8 @@ def general_stats(clips) -> dict:
             "agents_per_clip_mean": float(sum(agents.values()) / len(clips)),
             "memory_entries": int(words.size), "memory_entries_filled": int(filled.size),
             "memory_words_mean": float(filled.mean()) if filled.size else None,
-            "questions": dict(sorted(q_type.items())), "events": dict(sorted(events.items())), "_n_kf": n_kf.tolist()}
+            "questions": dict(sorted(q_kind.items())), "question_types": dict(sorted(q_type.items())),
+            "verified_questions": dict(sorted(verified.items())), "events": dict(sorted(events.items())), "_n_kf": n_kf.tolist()}
 
 
 def general_table(s: dict) -> str:
@@ -109,7 +114,9 @@ def general_table(s: dict) -> str:
     mw = s["memory_words_mean"]
     lines += ["", f"keyframes per clip: mean {s['keyframes_per_clip_mean']:.1f} (min {s['keyframes_per_clip_min']}, "
               f"max {s['keyframes_per_clip_max']}); memory words per entry: {'-' if mw is None else f'{mw:.1f}'} "
-              f"({s['memory_entries_filled']} of {s['memory_entries']} entries written); questions: {s['questions']}"]
+              f"({s['memory_entries_filled']} of {s['memory_entries']} entries written)",
+              f"questions (clip.mcq) by kind: {s['questions']}; by type: {s.get('question_types', {})}; clips with a "
+              f"verified question of each kind (meta['questions']): {s.get('verified_questions', {})}"]
     return "\n".join(lines)
 
 

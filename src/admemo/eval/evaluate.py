@@ -1,9 +1,17 @@
 """``admemo eval``: semi-closed-loop evaluation over the test split (Sec. 4.1 settings).
 
-K rollouts per clip with their own memories (temperature 0.6, top-p 0.98), the all-way-stop
-metrics on keyframes before the ground-truth stop (the ego's last stop in the clip, found with the
-App. B.1 rule that the metrics use: speed < 0.5 m/s for >= 0.2 s; :func:`before_stop_mask`), MCQ accuracy over (clip, rollout) answers and decode success rates per
-part. Writes ``predictions.npz`` (docs/format.md), ``metrics.json`` and ``metrics.md``.
+K rollouts per clip with their own memories (temperature 0.6, top-p 0.98), every metric of App. B.1
+(ADE, FDE, corner distance, the stop metrics), MCQ accuracy over (clip, rollout) answers and decode
+success rates per part, each with a clip-bootstrap 95% CI. Writes ``predictions.npz``
+(docs/format.md), ``metrics.json`` and ``metrics.md``.
+
+Both embedded worlds (:func:`world_of`): all-way stop — keyframes before the ground-truth stop (the
+ego's last stop in the clip, found with the App. B.1 rule that the metrics use: speed < 0.5 m/s for
+>= 0.2 s; :func:`before_stop_mask`), Table 1's columns, the memory metrics of :mod:`admemo.eval.memory`;
+general driving — every keyframe (Sec. 4.3 reports all 145462 keyframes), Table 3's columns
+(min/Avg./ML ADE and FDE, corner distance, MCQ), ``--question hard`` for the paper's test questions
+(App. D.2: easy questions train, hard ones test), and the memory metrics reported as "n/a for this
+world" (they read the all-way-stop arrival grammar).
 """
 
 from __future__ import annotations
@@ -78,6 +86,13 @@ class EvalConfig:
     """Seed of the rollouts and the bootstrap."""
     skip_invalid: bool = False
     """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
+    keyframes: Literal["auto", "before_stop", "all"] = "auto"
+    """Keyframes the trajectory metrics use: before the ground-truth stop (the all-way-stop setting), all of
+    them (general driving), or auto: all for general-driving clips (:func:`world_of`), else before_stop."""
+    question: Literal["as_built", "easy", "hard", "object", "past_anchor", "multi_hop"] = "as_built"
+    """Which curated question each clip is asked (general driving, ``meta["questions"]``): as_built = the
+    clip's ``mcq``; easy / hard / a kind = :func:`admemo.curation.graph.select_question` (a clip without
+    one is still driven but asks no question; counted in metrics.json ``questions_missing``)."""
 
     def __post_init__(self):
         from admemo.cli import checks
@@ -107,6 +122,57 @@ def resolve_eval_spec(policy, cfg: EvalConfig):
         kind = ("cot" if saved.memory_mode == "cot" else "memory") if mode == "reference" and saved.memory_mode != "reference" \
             else saved.reference_kind
     return saved.replace(memory_mode=mode, window=saved.window if cfg.horizon is None else cfg.horizon, reference_kind=kind)
+
+
+World = Literal["allway", "general"]
+GENERAL_KEYS = ["min_ade", "avg_ade", "ml_ade", "min_fde", "avg_fde", "ml_fde", "corner", "mcq_acc", "decode_rate"]
+"""Table 3's columns (general driving) and the decode rate."""
+MEMORY_NA = ("n/a for this world: the memory fidelity metrics and the rule-based reader read the all-way-stop "
+             "arrival grammar (admemo.eval.memory); general-driving memory has its own grammar")
+
+
+def world_of(clip: Clip) -> World:
+    """Which setting a clip belongs to: "general" for the general-scene world or a clip curated by the
+    decision-graph pipeline (``meta["question_kind"]``), else "allway" (the all-way-stop world, real
+    all-way-stop clips)."""
+    meta = clip.meta or {}
+    return "general" if meta.get("generator") == "admemo.sim.general" or "question_kind" in meta else "allway"
+
+
+def select_questions(clips: list[Clip], which: str) -> tuple[list[Clip], int]:
+    """Clips with their ``which`` question as ``mcq`` (:func:`admemo.curation.graph.select_question`); a clip
+    without one keeps its driving and asks nothing (mcq None). Returns (clips, number without one)."""
+    if which == "as_built":
+        return clips, 0
+    from admemo.curation.graph import CurationSkip, select_question
+    out, missing = [], 0
+    for c in clips:
+        if "questions" not in (c.meta or {}):
+            raise AdmemoError(f"--question {which}: clip {c.clip_id!r} has no meta['questions'] (not curated by the "
+                              "decision-graph pipeline); use --question as_built")
+        try:
+            out.append(select_question(c, which))
+        except CurationSkip:
+            out.append(dataclasses.replace(c, mcq=None))
+            missing += 1
+    return out, missing
+
+
+def _check_token_budget(policy, spec, clips: list[Clip], max_new_tokens: int, n: int = 8) -> None:
+    """Warn when curated driving responses (CoT + memory + trajectory) of the first ``n`` clips are longer than
+    ``max_new_tokens``: such rollouts are cut before the trajectory and count as decode failures (general-driving
+    memory entries are longer than all-way-stop ones)."""
+    from admemo.agent.prompts import driving_target
+    encode = getattr(policy, "encode_response", None)
+    if encode is None:
+        return
+    mem = None if spec.memory_mode in ("ours", "reference") else ""  # as the SFT targets (training.samples)
+    lens = [len(encode(driving_target(spec, c, k, mem))) for c in clips[:n] for k in range(len(c.keyframes))]
+    over = sum(x > max_new_tokens for x in lens)
+    if over:
+        log.warning("eval: %d of %d curated driving responses (first %d clips) are longer than --max-new-tokens %d "
+                    "(longest %d tokens): rollouts that long are cut and count as decode failures", over, len(lens),
+                    min(n, len(clips)), max_new_tokens, max(lens))
 
 
 def before_stop_mask(clip: Clip) -> np.ndarray:
@@ -139,6 +205,14 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     if not clips:
         raise AdmemoError(f"no clips to evaluate in {cfg.data / f'{cfg.split}.parquet'}" + (f" ({report.summary()})" if report.count else ""))
     check_frame_sizes(policy, clips[0], spec)
+    worlds = sorted({world_of(c) for c in clips})
+    if len(worlds) > 1:
+        raise AdmemoError(f"{cfg.data / f'{cfg.split}.parquet'}: mixes all-way-stop and general-driving clips; "
+                          "evaluate each world's clips separately")
+    world = worlds[0]
+    clips, questions_missing = select_questions(clips, cfg.question)
+    rule = cfg.keyframes if cfg.keyframes != "auto" else ("all" if world == "general" else "before_stop")
+    _check_token_budget(policy, spec, clips, cfg.max_new_tokens)
     gen = torch.Generator().manual_seed(cfg.seed)
     K = cfg.rollouts
     pred, gt, lp, valid, cidx, sel = [], [], [], [], [], []
@@ -161,7 +235,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                 ok.extend(s == "ok" for key, s in r.status.items() if key in ("cot", "memory", "traj"))
             pred.append(p), valid.append(v), lp.append(l)
             gt.append(np.stack([kf.future_xy_m for kf in clip.keyframes]))
-            cidx.append(np.full(n, b0 + c)), sel.append(before_stop_mask(clip))
+            cidx.append(np.full(n, b0 + c)), sel.append(before_stop_mask(clip) if rule == "before_stop" else np.ones(n, bool))
             if clip.mcq is not None:
                 ans = np.full(K, -1)
                 for r in res.records:
@@ -185,19 +259,26 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures
     res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.seed)
     # -- memory itself (issue 10 item 5, admemo.eval.memory): fidelity of the written memory, rule-based reader
-    try:
-        mem_m, mem_ci = memory_report(clips, own, spec, cfg.bootstrap, cfg.seed)
-        res_m.update(mem_m), cis.update(mem_ci)
-        memory_error = None
-    except ValueError as e:  # reference memory outside the grammar (a dataset built before it): say so, keep the rest
-        memory_error = str(e)
-        log.warning("eval: no memory metrics: %s", e)
+    memory_error = None
+    if world == "allway":
+        try:
+            mem_m, mem_ci = memory_report(clips, own, spec, cfg.bootstrap, cfg.seed)
+            res_m.update(mem_m), cis.update(mem_ci)
+        except ValueError as e:  # reference memory outside the grammar (a dataset built before it): say so, keep the rest
+            memory_error = str(e)
+            log.warning("eval: no memory metrics: %s", e)
     # -- end of memory metrics
     all_m, _ = metrics_from_predictions({**allkf, "decode_ok": arrays["decode_ok"]})
-    table = markdown_table({cfg.name: res_m}, cis={cfg.name: cis} if cis else None)
-    (out / "metrics.md").write_text(table + "\n")
-    summary = {"metrics": res_m, "ci95": cis, "all_keyframes": all_m, "keyframes_before_stop": int(m.sum()),
+    keys = GENERAL_KEYS if world == "general" else None
+    table = markdown_table({cfg.name: res_m}, keys, cis={cfg.name: cis} if cis else None)
+    (out / "metrics.md").write_text(table + "\n" + (f"\nMemory metrics: {MEMORY_NA}.\n" if world == "general" else ""))
+    summary = {"metrics": res_m, "ci95": cis, "all_keyframes": all_m, "keyframes_evaluated": int(m.sum()),
+               "keyframe_rule": rule, "world": world, "question": cfg.question, "questions_missing": questions_missing,
                "clips": len(clips), "memory_mode": cfg.memory_mode, "rollouts": K, "horizon": cfg.horizon}
+    if rule == "before_stop":
+        summary["keyframes_before_stop"] = int(m.sum())
+    if world == "general":
+        summary["memory_metrics"] = MEMORY_NA
     if memory_error:
         summary["memory_metrics_error"] = memory_error
     write_json(out / "metrics.json", summary)

@@ -1,5 +1,8 @@
 """``admemo reproduce --preset quick|full --out DIR``: the paper's all-way-stop tables from scratch.
 
+``--world general`` runs the general-driving part instead (:mod:`admemo.eval.reproduce_general`, tables in
+``OUT/general``), ``--world both`` both (all-way first); the default is the all-way part alone.
+
 Stages (each writes a ``done`` marker; a killed run started again skips finished stages):
 data -> SFT (none, cot, ours) -> eval of the SFT rows and the reference-memory rows -> Da Capo on
 each SFT model and the ablations on AD-Memo (capo, capo_const, grpo_traj) -> eval -> tables
@@ -69,11 +72,11 @@ class Preset:
 
 
 PRESETS = {
-    # CPU, <= 15 min on 2 cores: text pretraining (a short one), every row of Tables 1-2 with SFT that rehearses the
-    # generated text VQA (text_vqa) in length-grouped batches, the learnability check and the closed loop on a few
+    # CPU, measured 946 s (+ 81 s install) on 2 cores, over the 15 min goal: text pretraining (a short one), every row of Tables 1-2 with SFT that rehearses the
+    # generated text VQA (text_vqa) in length-sorted micro-batches, the learnability check and the closed loop on a few
     # clips. Measured (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference
     # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 84% vs 36% for no memory
-    # (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to stay within 15 min). The pretrained init costs
+    # (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to save time). The pretrained init costs
     # driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new model; docs/design.md 8c).
     "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                     pretrain=dict(steps=700, curriculum=0.5),
@@ -114,7 +117,7 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "standard", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, <= 15 min on 2 cores), standard (CPU, about an hour;
+    """Scale of the run (values listed above): quick (CPU, about 16 min on 2 cores), standard (CPU, about an hour;
     adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
@@ -128,20 +131,34 @@ class ReproduceConfig:
     """Preset field overrides (for the reduced CI test)."""
     skip_invalid: bool = False
     """Skip invalid clips in training and evaluation (counted, reasons listed) instead of refusing the file."""
+    world: Literal["allway", "general", "both"] = "allway"
+    """Which reproduction: the all-way-stop tables (Tables 1-2, OUT/), the general-driving ones (Table 3, the
+    per-scene table, the easy-vs-hard and decision-graph checks; :mod:`admemo.eval.reproduce_general`, OUT/general/),
+    or both (all-way first)."""
+    general_overrides: dict = field(default_factory=dict)
+    """GeneralPreset field overrides of the general-driving part (for the reduced CI test)."""
 
     def __post_init__(self):
         from admemo.cli import checks
         from admemo.errors import AdmemoError
+        from admemo.eval.reproduce_general import GeneralPreset
         checks.at_least(self, 1, "workers", "lanes")
         unknown = sorted(set(self.overrides) - {f.name for f in dataclasses.fields(Preset)})
         if unknown:
             raise AdmemoError(f"--overrides: unknown preset fields {unknown} (known: {[f.name for f in dataclasses.fields(Preset)]})")
+        unknown = sorted(set(self.general_overrides) - {f.name for f in dataclasses.fields(GeneralPreset)})
+        if unknown:
+            raise AdmemoError(f"--general-overrides: unknown preset fields {unknown} "
+                              f"(known: {[f.name for f in dataclasses.fields(GeneralPreset)]})")
 
     @staticmethod
     def help_epilog() -> str:
         """The presets' values, for ``admemo reproduce --help``."""
+        from admemo.eval.reproduce_general import GENERAL_PRESETS
         return "Presets (--preset NAME):\n" + "\n".join(
-            f"  {name}: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()) for name, p in PRESETS.items())
+            f"  {name}: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()) for name, p in PRESETS.items()) + \
+            "\n\nGeneral-driving presets (--world general|both):\n" + "\n".join(
+            f"  {name}: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()) for name, p in GENERAL_PRESETS.items())
 
     def run(self) -> dict:
         return reproduce(self)
@@ -212,10 +229,24 @@ def _lane_failure(out: Path) -> Exception:
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:
+    """Run (or resume) the reproduction of ``cfg.world``. Returns the all-way rows' metrics (world allway), the
+    general part's results.json dict (general), or ``{"allway": ..., "general": ...}`` (both)."""
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg.out / "reproduce_config.json", cfg, command="reproduce")  # `admemo reproduce --config` reruns it
+    res = {}
+    if cfg.world in ("allway", "both"):
+        res["allway"] = _reproduce_allway(cfg)
+    if cfg.world in ("general", "both"):
+        from admemo.eval.reproduce_general import reproduce_general
+        res["general"] = reproduce_general(cfg.preset, cfg.out / "general", seed=cfg.seed, workers=cfg.workers,
+                                           lanes=cfg.lanes, overrides=cfg.general_overrides, skip_invalid=cfg.skip_invalid)
+    return res if cfg.world == "both" else res[cfg.world]
+
+
+def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     p = dataclasses.replace(PRESETS[cfg.preset], **cfg.overrides)
     out, data = cfg.out, cfg.out / "data"
     (out / "stages").mkdir(parents=True, exist_ok=True)
-    save_config(out / "reproduce_config.json", cfg, command="reproduce")  # `admemo reproduce --config` reruns it
     (out / "stages" / "FAILED").unlink(missing_ok=True)
     t_start = time.perf_counter()
     times: dict[str, float] = {}

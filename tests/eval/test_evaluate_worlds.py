@@ -1,0 +1,106 @@
+"""`admemo eval` in both worlds: which keyframes, FDE / corner with CIs, memory metrics, question selection."""
+
+import dataclasses
+
+import pytest
+
+from admemo.errors import AdmemoError
+from admemo.eval.evaluate import EvalConfig, before_stop_mask, evaluate, select_questions, world_of
+from admemo.schema.io import read_clips, write_clips
+
+
+@pytest.fixture(scope="module")
+def general_clips(tmp_path_factory):
+    """Three curated general-driving clips (simulate, render, decision-graph curation with the rule annotator)."""
+    from admemo.curation.graph import CurationSkip, curate_clip, make_annotator
+    from admemo.data.general import GeneralBuildConfig, make_clip
+    from admemo.sim.general.world import SceneSkip
+    cfg = GeneralBuildConfig(out=tmp_path_factory.mktemp("gen"), curate=False)
+    ann, out, i = make_annotator("rule"), [], 0
+    while len(out) < 3:
+        try:
+            out.append(curate_clip(make_clip(0, i, cfg), ann))
+        except (SceneSkip, CurationSkip):
+            pass
+        i += 1
+    return out
+
+
+def test_world_of(general_clips, tiny_data):
+    assert all(world_of(c) == "general" for c in general_clips)
+    assert all(world_of(c) == "allway" for c in read_clips(tiny_data / "test.parquet"))
+
+
+def test_select_questions_keeps_clips_without_one(general_clips):
+    hard, missing = select_questions(general_clips, "hard")
+    assert len(hard) == len(general_clips)
+    have = [any(k in c.meta["questions"] for k in ("past_anchor", "multi_hop")) for c in general_clips]
+    assert missing == have.count(False)
+    for c, h, ok in zip(general_clips, hard, have):
+        assert (h.mcq is not None) == ok and (not ok or h.meta["question_type"] == "hard")
+        assert h.keyframes == c.keyframes
+    easy, _ = select_questions(general_clips, "easy")
+    assert all(c.meta["question_kind"] == "object" for c in easy if c.mcq is not None)
+
+
+def test_select_questions_refuses_allway_clips(tiny_data):
+    with pytest.raises(AdmemoError, match="meta\\['questions'\\]"):
+        select_questions(list(read_clips(tiny_data / "test.parquet")), "hard")
+
+
+def _model(general_clips, tmp_path):
+    import torch
+
+    from admemo.training.sft import SFTConfig, build_model
+    torch.manual_seed(0)
+    policy = build_model(SFTConfig.tiny_preset(tiny=dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)),
+                         general_clips)
+    policy.save_pretrained(tmp_path / "model")
+    return policy
+
+
+def test_general_eval_uses_every_keyframe_and_reports_table3(general_clips, tmp_path, caplog):
+    (tmp_path / "data").mkdir()
+    write_clips(tmp_path / "data" / "test.parquet", general_clips)
+    policy = _model(general_clips, tmp_path)
+    cfg = EvalConfig(model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours", rollouts=2,
+                     horizon=8, max_new_tokens=6, bootstrap=20)
+    with caplog.at_level("WARNING"):
+        r = evaluate(cfg, policy)
+    assert "longer than --max-new-tokens 6" in caplog.text  # general responses are long: said, not silent
+    assert r["world"] == "general" and r["keyframe_rule"] == "all"
+    assert r["keyframes_evaluated"] == sum(len(c.keyframes) for c in general_clips)
+    assert "keyframes_before_stop" not in r
+    for k in ("min_fde", "avg_fde", "ml_fde", "corner"):
+        assert k in r["metrics"] and len(r["ci95"][k]) == 2
+    assert r["memory_metrics"].startswith("n/a for this world")
+    md = (tmp_path / "e" / "metrics.md").read_text()
+    assert "minFDE" in md and "Corner" in md and "Stop SR" not in md and "n/a for this world" in md
+    # forced all-way rule on general clips: fewer (or equal) keyframes, never more
+    r2 = evaluate(dataclasses.replace(cfg, out=tmp_path / "e2", keyframes="before_stop"), policy)
+    assert r2["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in general_clips))
+
+
+def test_allway_eval_keeps_its_rule_and_gains_fde_corner(tiny_model_factory, tiny_data, tmp_path):
+    policy = tiny_model_factory()
+    policy.save_pretrained(tmp_path / "model")
+    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=2,
+                     horizon=8, max_new_tokens=6, bootstrap=20, max_clips=2)
+    r = evaluate(cfg, policy)
+    clips = list(read_clips(tiny_data / "test.parquet"))[:2]
+    assert r["world"] == "allway" and r["keyframe_rule"] == "before_stop"
+    assert r["keyframes_before_stop"] == r["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in clips))
+    for k in ("min_fde", "avg_fde", "ml_fde", "corner", "reader_acc_reference"):
+        assert k in r["metrics"] and k in r["ci95"]
+    assert "memory_metrics" not in r
+    md = (tmp_path / "e" / "metrics.md").read_text()
+    assert "minFDE" in md and "Corner" in md and "Stop SR" in md
+
+
+def test_mixed_worlds_are_refused(general_clips, tiny_data, tmp_path):
+    (tmp_path / "data").mkdir()
+    write_clips(tmp_path / "data" / "test.parquet", general_clips[:1] + list(read_clips(tiny_data / "test.parquet"))[:1])
+    policy = _model(general_clips, tmp_path)
+    with pytest.raises(AdmemoError, match="mixes all-way-stop and general-driving"):
+        evaluate(EvalConfig(model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours",
+                            rollouts=1, horizon=4, max_new_tokens=4, bootstrap=0), policy)

@@ -1,0 +1,96 @@
+"""The general-driving reproduction, reduced: data (graph + no graph + hard split) -> 5 SFT rows -> 2 Da Capo runs ->
+9 evals on hard questions -> tables; then resume (every stage skipped), and `admemo eval` on general data
+(every keyframe, FDE / corner with CIs, memory metrics n/a, hard questions)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from admemo.eval.reproduce import ReproduceConfig, reproduce
+from admemo.eval.reproduce_general import GENERAL_PRESETS, ROWS, TABLE3_KEYS, TABLE3_ROWS
+
+SMALL = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
+OV = dict(clips=10, shard_size=14, window=8,
+          sft=dict(epochs=1.0, max_steps=1, tiny=SMALL, batch_size=8, c1=1.0),
+          rl=dict(steps=1, clips_per_step=1, k=2, max_new_tokens=8, accum_rows=64, micro_batch=32),
+          eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=8, bootstrap=20))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rg") / "r"
+    cfg = ReproduceConfig(out=out, world="general", general_overrides=OV, workers=1)
+    return out, cfg, reproduce(cfg)
+
+
+def test_tables_and_results(run):
+    out, _, res = run
+    g = out / "general"
+    tables = (g / "tables.md").read_text()
+    for section in ("Table 3 analogue", "Paired differences vs no memory", "Per scene", "Easy vs hard questions",
+                    "Decision-graph ablation", "minFDE", "Corner"):
+        assert section in tables, section
+    saved = json.loads((g / "results.json").read_text())
+    assert set(saved["results"]) == set(ROWS) and set(saved["ci95"]) == set(ROWS)
+    for row in TABLE3_ROWS:
+        assert set(TABLE3_KEYS) <= set(saved["results"][row]) and set(TABLE3_KEYS) <= set(saved["ci95"][row])
+    assert set(saved["paired_vs_no_memory"]) == {"CoT mem. (SFT only) - No mem. (SFT only)",
+                                                 "AD-Memo (SFT only) - No mem. (SFT only)",
+                                                 "AD-Memo (SFT+ref. mem) - No mem. (SFT only)",
+                                                 "AD-Memo (Ours) - No mem. (SFT+Da Capo)"}
+    shares = [v["share"] for v in saved["per_scene"].values()]
+    assert abs(sum(shares) - 1) < 1e-9 and sum(v["clips"] for v in saved["per_scene"].values()) == saved["test_clips"]
+    assert saved["rows"]["AD-Memo (SFT only), test easy"]["question"] == "easy"
+    assert saved["rows"]["AD-Memo (SFT only)"]["question"] == "hard"
+    # the no-graph curation of the same scenarios, and the hard-question SFT split
+    nog = json.loads((g / "data_nograph" / "manifest.json").read_text())
+    assert nog["use_graph"] is False and json.loads((g / "data" / "manifest.json").read_text())["use_graph"] is True
+    from admemo.schema.io import read_clips
+    assert all(c.meta["use_graph"] is False for c in read_clips(g / "data_nograph" / "sft.parquet"))
+    hard = list(read_clips(g / "data_hard" / "sft.parquet"))
+    assert hard and all(c.meta["question_type"] == "hard" for c in hard)
+    assert json.dumps(res["results"], sort_keys=True) == json.dumps(saved["results"], sort_keys=True)
+
+
+def test_resume_skips_finished_stages(run):
+    out, cfg, res = run
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "general" / "stages").glob("*.done")}
+    assert {"data", "data_nograph", "data_hard", "sft_ours_nograph", "rl_none_dacapo",
+            "eval_sft_ours_hard_ours"} <= {n[:-5] for n in stamps}
+    again = reproduce(cfg)
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "general" / "stages").glob("*.done")} == stamps
+    assert json.dumps(again["per_scene"], sort_keys=True) == json.dumps(res["per_scene"], sort_keys=True)
+
+
+def test_eval_on_general_data(run, tmp_path):
+    """`admemo eval` on a general dataset: every keyframe, Table 3 columns with CIs, memory metrics n/a."""
+    from admemo.eval.evaluate import EvalConfig, evaluate
+    from admemo.schema.io import read_clips
+    out, _, _ = run
+    data = out / "general" / "data"
+    r = evaluate(EvalConfig(model=out / "general" / "sft_ours" / "model", data=data, out=tmp_path / "e", rollouts=2,
+                            max_new_tokens=8, bootstrap=20, question="hard"))
+    clips = list(read_clips(data / "test.parquet"))
+    assert r["world"] == "general" and r["keyframe_rule"] == "all"
+    assert r["keyframes_evaluated"] == sum(len(c.keyframes) for c in clips)
+    for k in ("min_fde", "avg_fde", "ml_fde", "corner", "min_ade"):
+        assert k in r["metrics"] and k in r["ci95"]
+    assert "n/a for this world" in r["memory_metrics"] and "memory_fidelity" not in r["metrics"]
+    assert "n/a for this world" in (tmp_path / "e" / "metrics.md").read_text()
+    d = np.load(tmp_path / "e" / "predictions.npz")
+    assert d["mcq_correct"].shape[1] == 6  # six options per question
+    n_hard = sum(any(k in c.meta["questions"] for k in ("past_anchor", "multi_hop")) for c in clips)
+    assert len(d["mcq_chosen"]) == n_hard and r["questions_missing"] == len(clips) - n_hard
+
+
+def test_presets_budget_fields():
+    for name in ("quick", "standard", "full"):
+        p = GENERAL_PRESETS[name]
+        assert p.sft["c1"] == 1.0 and p.eval["max_new_tokens"] >= 96  # general responses are long (see docstring)
+
+
+def test_unknown_general_override_is_refused(tmp_path):
+    from admemo.errors import AdmemoError
+    with pytest.raises(AdmemoError, match="general-overrides"):
+        ReproduceConfig(out=tmp_path, world="general", general_overrides={"clipz": 3})
