@@ -217,6 +217,22 @@ def _lane_process(out: Path, names: list[str], stages: dict, threads: int) -> No
         sys.exit(2)
 
 
+def run_lanes(out: Path, lane_a: list[str], lane_b: list[str], stages: dict, lanes: int) -> None:
+    """Run two lanes of stages: in two processes with one thread each when ``lanes`` > 1 (small models use 2 cores
+    better this way), else one after the other with every thread. A failed lane raises :func:`_lane_failure`."""
+    if lanes > 1:
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=_lane_process, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
+        for pr in procs:
+            pr.start()
+        for pr in procs:
+            pr.join()
+        if any(pr.exitcode != 0 for pr in procs):
+            raise _lane_failure(out)
+    else:
+        _run_lane(out, lane_a + lane_b, stages, torch.get_num_threads())
+
+
 def _lane_failure(out: Path) -> Exception:
     from admemo.errors import AdmemoError
     f = out / "stages" / "FAILED"
@@ -308,17 +324,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
              [f"eval_horizon_ours_T{T}" for T in p.horizons] + (["portability"] if "portability" in stages else [])
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
     order = lane_a + lane_b
-    if cfg.lanes > 1:  # two processes, one thread each: small models use 2 cores better this way
-        ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=_lane_process, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
-        for pr in procs:
-            pr.start()
-        for pr in procs:
-            pr.join()
-        if any(pr.exitcode != 0 for pr in procs):
-            raise _lane_failure(out)
-    else:
-        _run_lane(out, order, stages, torch.get_num_threads())
+    run_lanes(out, lane_a, lane_b, stages, cfg.lanes)
     for n in ["data"] + (["text"] if p.pretrain is not None else []) + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
 

@@ -25,16 +25,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from admemo.eval.evaluate import GENERAL_KEYS, EvalConfig, evaluate
-from admemo.eval.reproduce import TINY_MODEL, _lane_failure, _lane_process, _run_lane, _stage
+from admemo.eval.reproduce import TINY_MODEL, _stage, run_lanes
 from admemo.metrics.bootstrap import NO_DIFF, align_clips, difference_table, paired_bootstrap
 from admemo.metrics.predictions import clip_metric_sums, load_predictions
 from admemo.metrics.table import RATE_KEYS, markdown_table
@@ -192,17 +190,7 @@ def reproduce_general(preset: str, out: Path, *, seed: int = 0, workers: int = 2
     stages = _stages(run)
     lane_a = [n for n in LANE_A if n in stages]
     lane_b = [n for n in stages if n not in lane_a]
-    if lanes > 1:
-        ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=_lane_process, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
-        for pr in procs:
-            pr.start()
-        for pr in procs:
-            pr.join()
-        if any(pr.exitcode != 0 for pr in procs):
-            raise _lane_failure(out)
-    else:
-        _run_lane(out, lane_a + lane_b, stages, torch.get_num_threads())
+    run_lanes(out, lane_a, lane_b, stages, lanes)
     for n in ["data", "data_nograph", "data_hard"] + lane_a + lane_b:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
     return write_tables(run, times, time.perf_counter() - t0)
