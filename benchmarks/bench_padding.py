@@ -12,17 +12,18 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from admemo.data.allway import BuildConfig, build
+from admemo.eval.reproduce import TINY_MODEL as TINY
 from admemo.schema.io import read_clips
 from admemo.training.samples import count_samples, sample_lengths
 from admemo.training.sft import SFTConfig, build_model, micro_split, spec_for, train_sft
 
-TINY = dict(hidden_size=96, num_layers=3, num_heads=4, intermediate_size=256)
 
 
 def step_seconds(run: Path) -> float:
@@ -63,7 +64,7 @@ def main():
         for r in range(a.repeats):
             for g, c in cfgs.items():
                 out = d / f"sft_{g}_{r}"
-                train_sft(SFTConfig(**{**c.__dict__, "out": out}))
+                train_sft(dataclasses.replace(c, out=out))
                 secs[g].append(step_seconds(out))
         plain, grouped = np.mean(secs[False]), np.mean(secs[True])
         print(f"padded/real length: one pass {pads[False]:.2f}, 4 micro-batches {pads[True]:.2f} "

@@ -280,17 +280,18 @@ def train_sft(cfg: SFTConfig) -> Path:
         parts = micro_split(batch[rank::world], None if lengths is None else [lengths[i] for i in chosen[rank::world]],
                             cfg.micro_batches) + ([extra[rank::world]] if extra[rank::world] else [])
         local = [s for p in parts for s in p]
-        ntok_local = torch.tensor(float(sum(len(model.encode_response(s.target)) for s in local)), device=dev)
+        targets = [[model.encode_response(s.target) for s in part] for part in parts]  # once per step
+        ntok_local = torch.tensor(float(sum(len(t) for tp in targets for t in tp)), device=dev)
         ntok = ntok_local.clone()
         if world > 1:
             torch.distributed.all_reduce(ntok)
         opt.zero_grad(set_to_none=True)
         loss, per_tok = torch.zeros((), device=dev), []
-        for j, part in enumerate(parts):
+        for j, (part, tp) in enumerate(zip(parts, targets)):
             sync = ddp.no_sync() if ddp is not None and j < len(parts) - 1 else contextlib.nullcontext()
             with sync:
                 with amp:
-                    logp, mask = (ddp or model)([s.prompt for s in part], [model.encode_response(s.target) for s in part])
+                    logp, mask = (ddp or model)([s.prompt for s in part], tp)
                 w = torch.tensor([s.weight for s in part], device=dev, dtype=logp.dtype)
                 nll = -(logp * mask).sum(1)
                 part_loss = (w * nll).sum() / ntok * world  # DDP averages gradients over ranks
