@@ -97,7 +97,7 @@ class SFTConfig:
     carries ~2.1x as many (padded) tokens as real ones (benchmarks/bench_padding.py). Unlike transformers'
     ``group_by_length`` it does not change which samples share a batch: sorting whole batches by length
     grouped samples of one kind of behaviour together and made driving worse (measured: Avg. ADE 4.32 vs
-    2.05 m, no memory, quick data)."""
+    1.93 m, paired difference +2.39 m [+1.64, +3.06], no memory, quick data; docs/design.md 8c)."""
     text_vqa: int = 0
     """Generated text-only VQA samples added to every batch, with weight c2 (0 = none; not in the paper):
     episodes of :mod:`admemo.training.pretrain` (reference memory, no frames, the full question mix), drawn
