@@ -24,9 +24,10 @@ def test_reduced_reproduce(tmp_path):
     res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
         assert (out / f).exists(), f
-    assert len(res) == 11  # 5 SFT rows, 3 RL rows, 3 ablation rows
+    assert len(res) == 8  # 5 SFT rows, 3 RL rows; the quick preset leaves the Table 2 ablations out
     tables = (out / "tables.md").read_text()
-    assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" in tables and "Decode" in tables
+    assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" not in tables and "Decode" in tables
+    assert "Not run in this preset" in tables and not (out / "rl_ours_capo").exists()
     for section in ("VQA learnability check", "Text-only pretraining", "Closed loop", "Portability",
                     "Claims: paired differences", "Memory itself"):
         assert section in tables, section

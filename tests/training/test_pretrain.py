@@ -7,7 +7,7 @@ from admemo.agent.grammar import IMAGE, parse_answer
 from admemo.curation.allway import question_vehicles
 from admemo.curation.memory import arrival_ages, parse_memory_entry
 from admemo.eval.memory import read_answer
-from admemo.training.pretrain import (PretrainConfig, batch_for_step, draw_episode, text_spec,
+from admemo.training.pretrain import (PretrainConfig, batch_for_step, draw_episode, drive_text_sample, text_spec,
                                       vqa_text_sample)
 
 TINY = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
@@ -89,3 +89,56 @@ def test_pretrain_resumes_exactly_and_sft_starts_from_it(tmp_path, tiny_data):
               for p, _ in sft.codec.tok.pre_tokenizer.pre_tokenize_str(" " + t)}
     assert pieces and {p for p in pieces if p not in vocab} == set()
     assert sft.train_history[0]["stage"] == "text" and sft.train_history[-1]["stage"] == "sft"
+
+
+def test_memory_writing_samples_are_the_driving_format(tmp_path):
+    """Text-only memory writing: the driving prompt's memory block of keyframes 0..k-1 and the SFT driving
+    target's CoT + memory of keyframe k (no trajectory); batches hold round(share * batch) of them first."""
+    from admemo.agent.grammar import COT_START, MEM_END, TRAJ_START, parse_driving
+    from admemo.agent.spec import AgentSpec
+    spec = AgentSpec.for_bins(128, 8, 5, "reference", 20)
+    ep = draw_episode(np.random.default_rng(2), (8, 8), 1.0, 0.0)
+    prompt, target = drive_text_sample(spec, ep, 5)
+    assert prompt.images is None and prompt.text.endswith("\nDrive.\n")
+    lines = prompt.text.split("Memory:\n")[1].split("\nDrive.")[0].splitlines()
+    assert lines == [f"[-{0.4 * (i + 1):.1f}s] {e}" for i, e in enumerate(reversed(ep.entries[:5]))]
+    assert target.startswith(COT_START) and target.endswith(MEM_END) and TRAJ_START not in target
+    p = parse_driving(target + "<|traj_future_start|> <|traj_future_end|>", 0, 1)
+    assert p.memory == ep.entries[5] and p.cot == ep.cots[5]
+    first, _ = drive_text_sample(spec, ep, 0)
+    assert "[-" not in first.text  # keyframe 0: an empty memory block
+    cfg = _cfg(tmp_path, batch_size=8, memory_writing=0.25)
+    kinds = ["Drive." in p.text for p, _ in batch_for_step(cfg, spec, 0)]
+    assert kinds == [True, True] + [False] * 6
+    assert not any("Drive." in p.text for p, _ in batch_for_step(_cfg(tmp_path, batch_size=8), spec, 0))
+
+
+def test_writing_fidelity_counts_like_eval(tmp_path):
+    """The pretraining report's writing fidelity: a model that writes nothing parseable scores 0; the copy rule
+    is computed from the episodes alone."""
+    from admemo.eval.memory import entry_fidelity
+    from admemo.models.base import Sample
+    from admemo.training.pretrain import writing_fidelity
+
+    class Echo:  # writes the reference entry of the last keyframe for even episodes, garbage for odd ones
+        def __init__(self, eps):
+            self.eps, self.i = eps, 0
+
+        def generate(self, prompts, *a):
+            out = []
+            for _ in prompts:
+                e = self.eps[self.i]
+                self.i += 1
+                out.append(Sample([], [], f"<|cot_start|> x <|cot_end|><|mem_start|> {e.entries[-1]} <|mem_end|>"
+                                  if self.i % 2 else "nonsense"))
+            return out
+
+    from admemo.agent.spec import AgentSpec
+    spec = AgentSpec.for_bins(128, 8, 5, "reference", 20)
+    rng = np.random.default_rng(3)
+    eps = [draw_episode(rng, (4, 10), 1.0, 0.0) for _ in range(6)]
+    r = writing_fidelity(Echo(eps), spec, eps, batch=4)
+    n = [len(parse_memory_entry(e.entries[-1])) for e in eps]
+    assert r["memory_exact"] == 0.5 and abs(r["memory_fidelity"] - sum(n[0::2]) / sum(n)) < 1e-12
+    cf = [entry_fidelity(e.entries[-2], e.entries[-1]) for e in eps]
+    assert abs(r["copy_memory_fidelity"] - sum(f.state_match for f in cf) / sum(f.states for f in cf)) < 1e-12

@@ -81,7 +81,8 @@ class ClipFrames:
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
 
-def _memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
+def memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
+    """The prompt's memory block (``Memory:`` + entries newest first + newline); empty in memory mode ``none``."""
     if spec.memory_mode == "none":
         return ""
     return "Memory:\n" + render_memory_block(entries, window=spec.window) + "\n"
@@ -91,13 +92,13 @@ def build_driving(spec: AgentSpec, frames: np.ndarray, hist_xy: np.ndarray, entr
                   key=None) -> PromptInput:
     """Driving prompt from raw inputs: frames (4, H, W, 3) uint8, past poses (16, 2) in the ego frame."""
     hist = spec.history.encode(hist_xy)
-    text = IMAGE * len(frames) + f"{HIST_START}{render_tokens(hist)}{HIST_END}\n" + _memory_section(spec, entries) + "Drive.\n"
+    text = IMAGE * len(frames) + f"{HIST_START}{render_tokens(hist)}{HIST_END}\n" + memory_section(spec, entries) + "Drive.\n"
     return PromptInput(text, frames, key)
 
 
 def build_vqa(spec: AgentSpec, frames: np.ndarray, entries: list[str | None], question: str, options, key=None) -> PromptInput:
     opts = " ".join(f"{MCQ.letter(i)}. {o}" for i, o in enumerate(options))
-    text = IMAGE * len(frames) + "\n" + _memory_section(spec, entries) + f"Question: {question}\nOptions: {opts}\n"
+    text = IMAGE * len(frames) + "\n" + memory_section(spec, entries) + f"Question: {question}\nOptions: {opts}\n"
     return PromptInput(text, frames, key)
 
 
@@ -105,7 +106,7 @@ def build_memwrite(spec: AgentSpec, frames: np.ndarray, entries: list[str | None
     """Memory-writing prompt: frames (F, H, W, 3) uint8, the t0 frame of each camera ((H, W, 3): one camera)."""
     frames = np.asarray(frames)
     frames = frames[None] if frames.ndim == 3 else frames
-    return PromptInput(IMAGE * len(frames) + "\n" + _memory_section(spec, entries) + "Write memory.\n", frames, key)
+    return PromptInput(IMAGE * len(frames) + "\n" + memory_section(spec, entries) + "Write memory.\n", frames, key)
 
 
 def driving_prompt(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, entries: list[str | None]) -> PromptInput:

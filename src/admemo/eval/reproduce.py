@@ -69,17 +69,22 @@ class Preset:
     portability: dict | None = None
     """PortabilityConfig overrides of the Table 4 analogue (a text-only answerer with / without the memory that
     AD-Memo (Ours) writes; starts from the text-pretrained model when there is one); None: not run."""
+    rl_ablations: bool = True
+    """Train and evaluate the Table 2 rows (Capo, Capo + const. scaling, trajectory-level GRPO). The quick preset
+    leaves them out: at its 2 RL steps they cannot rank anything (issue 10) and they cost a quarter of its time."""
 
 
 PRESETS = {
-    # CPU, measured 946 s (+ 81 s install) on 2 cores, over the 15 min goal: text pretraining (a short one), every row of Tables 1-2 with SFT that rehearses the
-    # generated text VQA (text_vqa) in length-sorted micro-batches, the learnability check and the closed loop on a few
-    # clips. Measured (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference
-    # memory 25.8% MCQ); from the text-pretrained one with rehearsal, reference memory 84% vs 36% for no memory
-    # (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to save time). The pretrained init costs
-    # driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new model; docs/design.md 8c).
+    # CPU, 2 cores. Measured 946 s (+ 81 s install) on 2026-12-16 with the Table 2 ablations, over the 15 min goal;
+    # they are left out now (rl_ablations=False). Text pretraining (a short one, a quarter of it memory writing), every
+    # row of Table 1 with SFT that rehearses the generated text VQA (text_vqa) in length-sorted micro-batches, the
+    # learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny VLA the model does
+    # not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained one with rehearsal,
+    # reference memory 84% vs 36% for no memory (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to
+    # save time). The pretrained init costs driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new model;
+    # docs/design.md 8c).
     "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
-                    pretrain=dict(steps=700, curriculum=0.5),
+                    pretrain=dict(steps=700, curriculum=0.5, memory_writing=0.25), rl_ablations=False,
                     rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
@@ -91,7 +96,8 @@ PRESETS = {
                        rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
-                       pretrain=dict(steps=1500, curriculum=0.5), learnability=dict(steps=300, eval_clips=60),
+                       pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.25),
+                       learnability=dict(steps=300, eval_clips=60),
                        closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
@@ -117,7 +123,7 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "standard", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, about 16 min on 2 cores), standard (CPU, about an hour;
+    """Scale of the run (values listed above): quick (CPU, about 14 min on 2 cores), standard (CPU, about an hour;
     adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
@@ -301,7 +307,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     for name, trained, mode, ref_kind in SFT_ROWS:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     rl_runs = {}
-    for name, mode, variant in RL_ROWS + tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]):
+    ablations = tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]) if p.rl_ablations else ()
+    for name, mode, variant in RL_ROWS + ablations:
         tag = f"rl_{mode}_{variant}"
         rl_runs[tag] = out / tag
         stages[tag] = ([f"sft_{mode}"], lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
@@ -319,9 +326,12 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    lane_a = ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo", "eval_rl_ours_dacapo",
-              "rl_ours_capo", "eval_rl_ours_capo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + \
-             [f"eval_horizon_ours_T{T}" for T in p.horizons] + (["portability"] if "portability" in stages else [])
+    # two lanes of about equal work (measured stage times of the quick preset, 2026-12-16): the AD-Memo and
+    # no-memory chains, GRPO and portability in one; the learnability check, the CoT chain, Capo and the closed loop
+    lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo",
+                          "eval_rl_ours_dacapo", "sft_none", "eval_sft_none_none", "rl_none_dacapo", "eval_rl_none_dacapo",
+                          "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + [f"eval_horizon_ours_T{T}" for T in p.horizons]
+              + ["portability"] if n in stages]
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
     order = lane_a + lane_b
     run_lanes(out, lane_a, lane_b, stages, cfg.lanes)
@@ -335,16 +345,18 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     results, cis = {}, {}
     for name, trained, mode, _ in SFT_ROWS:
         results[name], cis[name] = metrics_of(f"sft_{trained}_{mode}")
-    for name, mode, variant in RL_ROWS + tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]):
+    for name, mode, variant in RL_ROWS + ablations:
         results[name], cis[name] = metrics_of(f"rl_{mode}_{variant}")
     hz = {mode: [metrics_of(f"horizon_{mode}_T{T}")[0] for T in p.horizons] for mode in ("ours", "cot")}
     t1_rows = [n for n, *_ in SFT_ROWS] + [n for n, *_ in RL_ROWS]
     table1 = markdown_table({n: results[n] for n in t1_rows}, TABLE1_KEYS, {n: cis[n] for n in t1_rows})
-    abl_names = {"Da Capo (Ours)": "AD-Memo (Ours)", **{n: n for n, _ in ABLATION_ROWS[1:]}, "AD-Memo (SFT only)": "AD-Memo (SFT only)"}
+    abl_names = {"Da Capo (Ours)": "AD-Memo (Ours)", **{n: n for n, *_ in ablations}, "AD-Memo (SFT only)": "AD-Memo (SFT only)"}
     table2 = markdown_table({k: results[v] for k, v in abl_names.items()}, TABLE1_KEYS, {k: cis[v] for k, v in abl_names.items()})
+    if not ablations:
+        table2 = "Not run in this preset (`rl_ablations` is off: 2 RL steps cannot rank the variants).\n\n" + table2
     memory = markdown_table({n: results[n] for n in MEMORY_ROWS if n in results}, list(MEMORY_KEYS),
                             {n: cis[n] for n in MEMORY_ROWS if n in cis})
-    claims = claims_table(out, seed=cfg.seed)
+    claims = claims_table(out, seed=cfg.seed, rows=set(results))
     extra = ""
     if p.learnability is not None:
         lr = json.loads((out / "learnability" / "learnability.json").read_text())
@@ -415,20 +427,22 @@ CLAIMS = (  # (row a, row b, metrics): each claim compares two rows of Table 1 /
 MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)", "CoT mem. (SFT only)")
 
 
-def claims_table(out: Path, n_boot: int = 1000, seed: int = 0) -> str:
-    """The paired-bootstrap table of :data:`CLAIMS` from the rows' ``predictions.npz`` (issue 10 item 6)."""
+def claims_table(out: Path, n_boot: int = 1000, seed: int = 0, rows: set[str] | None = None) -> str:
+    """The paired-bootstrap table of :data:`CLAIMS` from the rows' ``predictions.npz`` (issue 10 item 6); ``rows``:
+    the rows that were run (claims about other rows are left out), None = all."""
     from admemo.metrics.bootstrap import align_clips, difference_table
     from admemo.metrics.predictions import clip_metric_sums, load_predictions
     from admemo.metrics.table import RATE_KEYS
 
-    names = {n for a, b, _ in CLAIMS for n in (a, b)}
+    claims = [c for c in CLAIMS if rows is None or (c[0] in rows and c[1] in rows)]
+    names = {n for a, b, _ in claims for n in (a, b)}
     sums = {n: clip_metric_sums(load_predictions(out / "eval" / ROW_TAGS[n] / "predictions.npz")) for n in names}
-    rows: dict[str, dict] = {n: {} for n in names}
-    for m in {m for _, _, ms in CLAIMS for m in ms}:
+    table: dict[str, dict] = {n: {} for n in names}
+    for m in {m for _, _, ms in claims for m in ms}:
         have = [n for n in names if m in sums[n]]
         for n, pair in zip(have, align_clips(*(sums[n][m] for n in have))):
-            rows[n][m] = pair
-    parts = [difference_table(rows, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in CLAIMS]
+            table[n][m] = pair
+    parts = [difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in claims]
     return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
 
 

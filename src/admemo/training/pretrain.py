@@ -57,8 +57,9 @@ import numpy as np
 import torch
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
-from admemo.agent.grammar import parse_answer, render_answer, render_driving, render_memory_block
-from admemo.agent.prompts import STOP, AgentSpec, build_vqa
+from admemo.agent.grammar import (HIST_END, HIST_START, TRAJ_START, parse_answer, parse_driving, render_answer,
+                                  render_driving, render_memory_block)
+from admemo.agent.prompts import STOP, AgentSpec, build_vqa, memory_section
 from admemo.cli.configfile import config_to_dict, save_config
 from admemo.curation.allway import VehicleEvents, arrival_mcq, cot_text, state_at
 from admemo.curation.memory import EGO, ROLES, entry_age_s, format_entry, vehicle_name
@@ -109,6 +110,10 @@ class PretrainConfig:
     """Share of two-car questions (the rest: 3 or 4 vehicles)."""
     distractor: float = 0.3
     """Probability of one extra vehicle in memory that the question does not ask about."""
+    memory_writing: float = 0.0
+    """Share of each batch that is text-only memory writing (:func:`drive_text_sample`): the driving prompt's
+    memory block before a keyframe and, as target, that keyframe's CoT and memory entry. Teaches the writer's
+    text prior (carry every vehicle over, states in their order) before SFT adds what the frames show."""
     corpus_episodes: int = 2000
     """Generated episodes whose VQA and driving text train the tokenizer."""
     eval_questions: int = 200
@@ -203,14 +208,35 @@ def vqa_text_sample(spec: AgentSpec, ep: Episode) -> tuple[PromptInput, str]:
     return PromptInput(prompt.text, None), target
 
 
+def drive_text_sample(spec: AgentSpec, ep: Episode, k: int) -> tuple[PromptInput, str]:
+    """(text-only driving prompt at keyframe ``k``, its CoT + memory target) of a generated episode.
+
+    The prompt is the driving prompt of :func:`admemo.agent.prompts.build_driving` without frames and with an
+    empty past-trajectory block (the generated episodes have no geometry); its memory block holds the entries
+    of keyframes 0..k-1. The target is the driving response up to its memory block's end marker (SFT's target
+    without the trajectory, which text cannot give)."""
+    if not 0 <= k < len(ep.entries):
+        raise ValueError(f"keyframe {k} outside the episode's 0..{len(ep.entries) - 1}")
+    prompt = f"{HIST_START}{HIST_END}\n" + memory_section(spec, ep.entries[:k]) + "Drive.\n"
+    return PromptInput(prompt, None), render_driving(ep.cots[k], ep.entries[k], []).split(TRAJ_START)[0]
+
+
 def batch_for_step(cfg: PretrainConfig, spec: AgentSpec, step: int) -> list[tuple[PromptInput, str]]:
-    """The samples of optimiser step ``step`` (0-based): a pure function of (seed, step)."""
+    """The samples of optimiser step ``step`` (0-based): a pure function of (seed, step). The first
+    ``round(memory_writing * batch_size)`` are memory writing (a random keyframe of a fresh episode), the
+    rest VQA."""
     rng = np.random.default_rng([cfg.seed, 1, step])
     if step < cfg.curriculum * cfg.steps:
         kf, two, extra = (2, cfg.short_keyframes), 1.0, 0.0
     else:
         kf, two, extra = tuple(cfg.keyframes), cfg.two_car, cfg.distractor
-    return [vqa_text_sample(spec, draw_episode(rng, kf, two, extra)) for _ in range(cfg.batch_size)]
+    n_write = int(round(cfg.memory_writing * cfg.batch_size))
+    out = []
+    for i in range(cfg.batch_size):
+        ep = draw_episode(rng, kf, two, extra)
+        out.append(drive_text_sample(spec, ep, int(rng.integers(len(ep.entries)))) if i < n_write
+                   else vqa_text_sample(spec, ep))
+    return out
 
 
 def text_corpus(spec: AgentSpec, n_episodes: int, cfg: PretrainConfig):
@@ -257,6 +283,29 @@ def answer_accuracy(model, samples: list[tuple[PromptInput, str, MCQ]], batch: i
             a = parse_answer(o.text, len(q.options))
             right.append(float(a.answer is not None and ord(a.answer) - ord("A") in q.correct))
     return np.array(right)
+
+
+@torch.no_grad()
+def writing_fidelity(model, spec: AgentSpec, episodes: list[Episode], batch: int = 50) -> dict[str, float]:
+    """Greedy text-only memory writing at the last keyframe of each episode (the earlier entries in the prompt):
+    ``{"memory_fidelity", "memory_exact"}`` as :func:`admemo.eval.memory.entry_fidelity` counts them, and the
+    same two for the rule that copies the previous entry (``copy_*``), the baseline a text-only writer can beat
+    only through the states' order."""
+    from admemo.eval.memory import entry_fidelity
+    mine, copy = [], []
+    for b0 in range(0, len(episodes), batch):
+        chunk = episodes[b0:b0 + batch]
+        outs = model.generate([drive_text_sample(spec, ep, len(ep.entries) - 1)[0] for ep in chunk], 0.0, 1.0, 64,
+                              STOP["memwrite"])
+        for ep, o in zip(chunk, outs):
+            mem = parse_driving(o.text, 1, 1).memory
+            mine.append(entry_fidelity(mem, ep.entries[-1]))
+            copy.append(entry_fidelity(ep.entries[-2], ep.entries[-1]))
+    out = {}
+    for tag, f in (("", mine), ("copy_", copy)):
+        out[f"{tag}memory_fidelity"] = sum(x.state_match for x in f) / max(1, sum(x.states for x in f))
+        out[f"{tag}memory_exact"] = float(np.mean([x.exact for x in f]))
+    return out
 
 
 def heldout(cfg: PretrainConfig, spec: AgentSpec, n: int) -> list[tuple[PromptInput, str, MCQ]]:
@@ -321,10 +370,17 @@ def pretrain_text(cfg: PretrainConfig) -> Path:
                       chance_acc=float(np.mean([len(q.correct) / len(q.options) for _, _, q in test])),
                       eval_questions=len(test))
         log.info("train text: greedy MCQ accuracy %.1f%% on %d generated questions", 100 * right.mean(), len(test))
+        if cfg.memory_writing > 0:
+            rng = np.random.default_rng([cfg.seed, 5])
+            eps = [draw_episode(rng, (max(2, cfg.keyframes[0]), cfg.keyframes[1]), cfg.two_car, cfg.distractor)
+                   for _ in range(cfg.eval_questions)]
+            report["writing"] = writing_fidelity(model, spec, eps)
+            log.info("train text: memory writing (text only) %s", report["writing"])
     write_json(cfg.out / "pretrain_report.json", report)
     model.save_pretrained(cfg.out / "model")
     return cfg.out / "model"
 
 
-__all__ = ["PretrainConfig", "Episode", "synthetic_episode", "draw_episode", "vqa_text_sample", "batch_for_step",
+__all__ = ["PretrainConfig", "Episode", "synthetic_episode", "draw_episode", "vqa_text_sample", "drive_text_sample",
+           "writing_fidelity", "batch_for_step",
            "text_corpus", "build_text_model", "answer_accuracy", "pretrain_text"]
