@@ -96,7 +96,7 @@ PRESETS = {
                        rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
-                       pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.25),
+                       pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.5),
                        learnability=dict(steps=300, eval_clips=60),
                        closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
