@@ -18,6 +18,13 @@ prompt has its ``<|image|>`` tokens in front) and memory mode ``reference``; the
 (seeded by (seed, step): new option orders, so option-shuffle augmentation is built in, and resume is
 exact without storing data).
 
+Memory writing (``memory_writing``, a share of each batch): the driving prompt without frames (an empty
+past-trajectory block) whose memory block holds a generated episode's entries before keyframe k, with that
+keyframe's CoT and memory entry as target (:func:`drive_text_sample`). It teaches the writer's text prior:
+carry every vehicle over with its name, states in their order. Measured (docs/design.md 8b): 1500 steps at 0.5
+write 70.2% of the states right at held-out keyframes (the copy-the-previous-entry rule: 66.7%) and answer 75% of
+the questions; before ~1000 steps names are not copied.
+
 Curriculum: the first ``curriculum`` fraction of the steps uses short episodes (``short_keyframes``
 entries at most, two-car questions only, no distractor); the rest uses ``keyframes`` = (min, max)
 entries per episode and the full question mix with distractors.

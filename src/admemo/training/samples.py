@@ -27,6 +27,7 @@ class SFTSample:
     target: str
     weight: float
     kind: str  # "driving" | "memwrite" | "vqa"
+    k: int | None = None  # the keyframe (index into clip.keyframes) of a driving / memory-writing sample
 
 
 def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
@@ -37,9 +38,9 @@ def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
     for k in range(len(clip.keyframes)):
         entries = prompt_memory(spec, clip, k)  # teacher forcing: curated text of the mode's kind
         out.append(SFTSample(driving_prompt(spec, clip, frames, k, entries),
-                             driving_target(spec, clip, k, None if writes_memory else ""), 1.0, "driving"))
+                             driving_target(spec, clip, k, None if writes_memory else ""), 1.0, "driving", k))
         if c1 > 0 and writes_memory:
-            out.append(SFTSample(memwrite_prompt(spec, clip, frames, k, entries), memwrite_target(clip, k), c1, "memwrite"))
+            out.append(SFTSample(memwrite_prompt(spec, clip, frames, k, entries), memwrite_target(clip, k), c1, "memwrite", k))
     if clip.mcq is not None and c2 > 0:
         out.append(SFTSample(vqa_prompt(spec, clip, frames, prompt_memory(spec, clip, len(clip.keyframes))),
                              answer_target(clip), c2, "vqa"))

@@ -29,7 +29,8 @@ import torch
 from tqdm import tqdm
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
-from admemo.agent.prompts import AgentSpec, ClipFrames
+from admemo.agent.memory import prompt_memory
+from admemo.agent.prompts import AgentSpec, ClipFrames, driving_prompt
 from admemo.cli.configfile import config_to_dict, save_config
 from admemo.defaults import WINDOW
 from admemo.errors import AdmemoError
@@ -103,6 +104,12 @@ class SFTConfig:
     episodes of :mod:`admemo.training.pretrain` (reference memory, no frames, the full question mix), drawn
     from (seed, step) so ``--resume`` stays exact. A rehearsal that keeps the memory reading of a
     text-pretrained model (``--init``) through SFT, whose one question per clip is too few to keep it."""
+    memory_noise: float = 0.0
+    """Probability that a driving sample's prompt memory carries a writer's mistake (a vehicle dropped, one
+    invented, or a state one step off, from a random entry onward; :mod:`admemo.training.memory_noise`) while
+    the target stays the curated entry. Memory mode ``ours`` only; drawn from (seed, step) so ``--resume``
+    stays exact. Against exposure bias (a writer that copies its memory copies its own mistakes); not in the
+    paper; 0 = off."""
     max_clips: int | None = None
     """Use only the first N clips of sft.parquet (default: all)."""
     save_every: int = 200
@@ -125,7 +132,7 @@ class SFTConfig:
         checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
         checks.at_least(self, 1, "micro_batches", "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
         checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2")
-        checks.unit_closed(self, "min_lr_factor")
+        checks.unit_closed(self, "min_lr_factor", "memory_noise")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail("betas", "two numbers in [0, 1)", self.betas)
 
@@ -209,6 +216,21 @@ def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
                       cfg.c2, "text_vqa") for _ in range(cfg.text_vqa)]
 
 
+def noisy_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSample], clips, frames) -> list[SFTSample]:
+    """The batch of step ``step`` with each driving sample's prompt memory perturbed with probability
+    ``cfg.memory_noise`` (:func:`~admemo.training.memory_noise.perturb_entries`; target and weight kept): a pure
+    function of (seed, step) and the batch."""
+    from admemo.training.memory_noise import perturb_entries
+    rng = np.random.default_rng([cfg.seed, 5, step])
+    out = []
+    for s, clip, fr in zip(batch, clips, frames):
+        if s.kind == "driving" and s.k and rng.random() < cfg.memory_noise:
+            entries = perturb_entries(prompt_memory(spec, clip, s.k), rng)
+            s = dataclasses.replace(s, prompt=driving_prompt(spec, clip, fr, s.k, entries))
+        out.append(s)
+    return out
+
+
 def train_sft(cfg: SFTConfig) -> Path:
     rank, world = _dist()
     seed_everything(cfg.seed)
@@ -274,6 +296,9 @@ def train_sft(cfg: SFTConfig) -> Path:
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
         chosen = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
         batch = [sample(*index[i]) for i in chosen]
+        if cfg.memory_noise > 0 and cfg.memory_mode == "ours":
+            batch = noisy_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
+                                 [frames[index[i][0]] for i in chosen])
         extra = rehearsal(model, cfg, step)
         # micro-batches of similar length and the rehearsal samples go through their own forward passes (own
         # padding); gradients add up before the one optimiser step, the loss is normalised by the batch's tokens
