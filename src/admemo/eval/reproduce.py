@@ -75,8 +75,8 @@ class Preset:
 
 
 PRESETS = {
-    # CPU, 2 cores. Measured 946 s (+ 81 s install) on 2026-12-16 with the Table 2 ablations, over the 15 min goal;
-    # they are left out now (rl_ablations=False). Text pretraining (a short one, a quarter of it memory writing), every
+    # CPU, 2 cores: measured 677 s (+ 83 s install) from a fresh clone on 2026-12-17 (README); 946 s on 2026-12-16
+    # with the Table 2 ablations, which are left out now (rl_ablations=False). Text pretraining (a short one, a quarter of it memory writing), every
     # row of Table 1 with SFT that rehearses the generated text VQA (text_vqa) in length-sorted micro-batches, the
     # learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny VLA the model does
     # not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained one with rehearsal,
@@ -90,7 +90,8 @@ PRESETS = {
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
                     learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
                     closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
-    # CPU, about an hour on 2 cores (not yet measured end to end): text pretraining first (admemo train text), then
+    # CPU, 2 cores: measured 3098 s (+ 104 s install) from a fresh clone on 2026-12-17 (README). Text pretraining first
+    # (admemo train text, half of each batch memory writing), then
     # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
     "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                        rl=dict(steps=10, clips_per_step=6, k=6),
@@ -123,7 +124,7 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "standard", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, about 14 min on 2 cores), standard (CPU, about an hour;
+    """Scale of the run (values listed above): quick (CPU, measured 11.3 min on 2 cores), standard (CPU, measured 52 min;
     adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
