@@ -88,12 +88,16 @@ def memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
     return "Memory:\n" + render_memory_block(entries, window=spec.window) + "\n"
 
 
+def driving_text(spec: AgentSpec, n_frames: int, hist_ids, entries: list[str | None]) -> str:
+    """The driving prompt's text: ``n_frames`` image placeholders, the past-trajectory tokens ``hist_ids``, the
+    memory block and the instruction (text-only pretraining passes no frames and no history)."""
+    return IMAGE * n_frames + f"{HIST_START}{render_tokens(hist_ids)}{HIST_END}\n" + memory_section(spec, entries) + "Drive.\n"
+
+
 def build_driving(spec: AgentSpec, frames: np.ndarray, hist_xy: np.ndarray, entries: list[str | None],
                   key=None) -> PromptInput:
     """Driving prompt from raw inputs: frames (4, H, W, 3) uint8, past poses (16, 2) in the ego frame."""
-    hist = spec.history.encode(hist_xy)
-    text = IMAGE * len(frames) + f"{HIST_START}{render_tokens(hist)}{HIST_END}\n" + memory_section(spec, entries) + "Drive.\n"
-    return PromptInput(text, frames, key)
+    return PromptInput(driving_text(spec, len(frames), spec.history.encode(hist_xy), entries), frames, key)
 
 
 def build_vqa(spec: AgentSpec, frames: np.ndarray, entries: list[str | None], question: str, options, key=None) -> PromptInput:

@@ -81,8 +81,9 @@ PRESETS = {
     # learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny VLA the model does
     # not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained one with rehearsal,
     # reference memory 84% vs 36% for no memory (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to
-    # save time). The pretrained init costs driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new model;
-    # docs/design.md 8c).
+    # save time). On 2026-12-16 the pretrained init cost driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new
+    # model; docs/design.md 8c); with the memory-writing samples in the pretraining the 2026-12-17 run's no-memory row
+    # drives at 2.52 m (not measured against a new model).
     "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                     pretrain=dict(steps=700, curriculum=0.5, memory_writing=0.25), rl_ablations=False,
                     rl=dict(steps=2, clips_per_step=4, k=6),

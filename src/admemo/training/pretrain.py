@@ -64,9 +64,8 @@ import numpy as np
 import torch
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
-from admemo.agent.grammar import (HIST_END, HIST_START, TRAJ_START, parse_answer, parse_driving, render_answer,
-                                  render_driving, render_memory_block)
-from admemo.agent.prompts import STOP, AgentSpec, build_vqa, memory_section
+from admemo.agent.grammar import TRAJ_START, parse_answer, parse_driving, render_answer, render_driving, render_memory_block
+from admemo.agent.prompts import STOP, AgentSpec, build_vqa, driving_text
 from admemo.cli.configfile import config_to_dict, save_config
 from admemo.curation.allway import VehicleEvents, arrival_mcq, cot_text, state_at
 from admemo.curation.memory import EGO, ROLES, entry_age_s, format_entry, vehicle_name
@@ -224,8 +223,7 @@ def drive_text_sample(spec: AgentSpec, ep: Episode, k: int) -> tuple[PromptInput
     without the trajectory, which text cannot give)."""
     if not 0 <= k < len(ep.entries):
         raise ValueError(f"keyframe {k} outside the episode's 0..{len(ep.entries) - 1}")
-    prompt = f"{HIST_START}{HIST_END}\n" + memory_section(spec, ep.entries[:k]) + "Drive.\n"
-    return PromptInput(prompt, None), render_driving(ep.cots[k], ep.entries[k], []).split(TRAJ_START)[0]
+    return PromptInput(driving_text(spec, 0, [], ep.entries[:k]), None), render_driving(ep.cots[k], ep.entries[k], []).split(TRAJ_START)[0]
 
 
 def batch_for_step(cfg: PretrainConfig, spec: AgentSpec, step: int) -> list[tuple[PromptInput, str]]:
@@ -379,8 +377,7 @@ def pretrain_text(cfg: PretrainConfig) -> Path:
         log.info("train text: greedy MCQ accuracy %.1f%% on %d generated questions", 100 * right.mean(), len(test))
         if cfg.memory_writing > 0:
             rng = np.random.default_rng([cfg.seed, 5])
-            eps = [draw_episode(rng, (max(2, cfg.keyframes[0]), cfg.keyframes[1]), cfg.two_car, cfg.distractor)
-                   for _ in range(cfg.eval_questions)]
+            eps = [draw_episode(rng, tuple(cfg.keyframes), cfg.two_car, cfg.distractor) for _ in range(cfg.eval_questions)]
             report["writing"] = writing_fidelity(model, spec, eps)
             log.info("train text: memory writing (text only) %s", report["writing"])
     write_json(cfg.out / "pretrain_report.json", report)
