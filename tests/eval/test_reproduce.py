@@ -17,6 +17,7 @@ def test_reduced_reproduce(tmp_path):
               rl=dict(steps=1, clips_per_step=2, k=2, max_new_tokens=10, accum_rows=64, micro_batch=32),
               eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20),
               pretrain=dict(steps=3, batch_size=2, corpus_episodes=20, eval_questions=4, warmup_steps=1),
+              perception=dict(epochs=1.0, max_steps=2, batch_size=8),
               learnability=dict(steps=2, batch_size=2, eval_clips=2, max_new_tokens=8, n_boot=20),
               closed_loop=dict(max_clips=1, bootstrap=10, max_new_tokens=10),
               portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8))
@@ -28,10 +29,14 @@ def test_reduced_reproduce(tmp_path):
     tables = (out / "tables.md").read_text()
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" not in tables and "Decode" in tables
     assert "Not run in this preset" in tables and not (out / "rl_ours_capo").exists()
-    for section in ("VQA learnability check", "Text-only pretraining", "Closed loop", "Portability",
+    for section in ("VQA learnability check", "Text-only pretraining", "Perception warm-up", "Closed loop", "Portability",
                     "Claims: paired differences", "Memory itself"):
         assert section in tables, section
     assert (out / "sft_ours" / "model" / "admemo_model.json").exists() and (out / "text" / "model").exists()
+    check = json.loads((out / "perception" / "perception_check.json").read_text())
+    assert check["clips"] == 2 and 0 <= check["state_acc"] <= 1 and "frames_gain" in check
+    history = json.loads((out / "sft_ours" / "model" / "admemo_model.json").read_text())["train_history"]
+    assert [h["stage"] for h in history] == ["text", "perception", "sft"]  # every SFT row starts from the warm-up
     # resume: every stage is skipped and the results are the same
     again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1))
     assert json.dumps(again, sort_keys=True) == json.dumps(res, sort_keys=True)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from admemo.agent.grammar import MEM_END, TRAJ_START, render_driving
@@ -61,3 +62,35 @@ def test_sampling_is_seeded(tiny_model_factory, tiny_data):
     a = m.generate([x.prompt for x in s], max_new_tokens=8, generator=torch.Generator().manual_seed(3))
     b = m.generate([x.prompt for x in s], max_new_tokens=8, generator=torch.Generator().manual_seed(3))
     assert [x.ids for x in a] == [x.ids for x in b]
+
+
+def test_image_encoder_variants_and_models_saved_before_them(tiny_model_factory, tmp_path):
+    """New models max-pool standardised pixels; a config.json without the fields loads the encoder it was saved with."""
+    import json
+    m = tiny_model_factory()
+    assert (m.config.vision_pool, m.config.vision_center) == ("max", True)
+    assert isinstance(m.vision.net[-1], torch.nn.AdaptiveMaxPool2d) and m.vision.center
+    x = torch.rand(3, 3, 64, 128)
+    with torch.no_grad():
+        new = m.vision(x)
+    m.save_pretrained(tmp_path / "new")
+    assert load_policy(tmp_path / "new").config.vision_pool == "max"
+    cfg = json.loads((tmp_path / "new" / "config.json").read_text())
+    for k in ("vision_pool", "vision_center"):
+        del cfg[k]
+    (tmp_path / "new" / "config.json").write_text(json.dumps(cfg))
+    old = load_policy(tmp_path / "new")
+    assert (old.config.vision_pool, old.config.vision_center) == ("avg", False)
+    assert isinstance(old.vision.net[-1], torch.nn.AdaptiveAvgPool2d) and not old.vision.center
+    with torch.no_grad():  # same weights, the old computation: avg-pool of the raw [0, 1] pixels
+        f = old.vision.net(x)
+        torch.testing.assert_close(old.vision(x), old.vision.proj(f.flatten(2).transpose(1, 2)))
+        assert not torch.allclose(old.vision(x), new)
+    old.save_pretrained(tmp_path / "resaved")  # saving again writes the fields: it stays the old encoder
+    assert json.loads((tmp_path / "resaved" / "config.json").read_text())["vision_pool"] == "avg"
+
+
+def test_vision_pool_is_checked():
+    from admemo.models.tiny.configuration_tiny import TinyVLAConfig
+    with pytest.raises(Exception, match="vision_pool"):
+        TinyVLAConfig(vision_pool="median")

@@ -51,3 +51,58 @@ def test_micro_batches_make_the_same_update_as_one_pass(tiny_data, tmp_path):
     assert a.keys() == b.keys()
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=1e-4, atol=1e-5, msg=key)
+
+
+def _spec_and_clips(tiny_data, n=2):
+    clips = list(read_clips(tiny_data / "sft.parquet"))[:n]
+    model = build_model(SFTConfig.tiny_preset(tiny=SMALL), clips)
+    cams, fpc = data_cameras(clips[0])
+    return model, spec_for(model, "ours", 30).replace(cameras=list(cams), frames_per_camera=list(fpc)), clips
+
+
+def test_perception_samples_show_the_driving_frames_and_no_memory(tiny_data):
+    from admemo.agent.prompts import memwrite_target
+    model, spec, clips = _spec_and_clips(tiny_data)
+    c = clips[0]
+    fr = ClipFrames(c)
+    agent = clip_samples(spec, c, frames=fr)
+    perc = clip_samples(spec, c, frames=fr, task="perception")
+    assert [s.kind for s in perc] == ["perception"] * len(c.keyframes) and [s.k for s in perc] == list(range(len(c.keyframes)))
+    for s in perc:
+        drive = next(a for a in agent if a.kind == "driving" and a.k == s.k)
+        np.testing.assert_array_equal(s.prompt.images, drive.prompt.images)  # every camera, the driving counts
+        assert s.prompt.image_key == drive.prompt.image_key
+        assert s.target == memwrite_target(c, s.k) and s.weight == 1.0
+        assert "Write memory." in s.prompt.text and "[-" not in s.prompt.text  # no memory entry to copy
+    later = next(a for a in agent if a.kind == "driving" and a.k == 3)
+    assert "[-" in later.prompt.text  # while the driving prompt of the same keyframe has its memory
+    for none_spec in (spec, spec.replace(memory_mode="none")):  # the warm-up does not depend on the memory mode
+        assert clip_samples(none_spec, c, frames=fr, task="perception")[2].prompt.text == perc[2].prompt.text
+    with pytest.raises(ValueError, match="task"):
+        clip_samples(spec, c, frames=fr, task="percept")
+
+
+@pytest.mark.parametrize("kw", [dict(task="perception"), dict(perception=0.5), dict(perception=0.5, c1=1.0)])
+def test_counts_and_lengths_follow_the_samples_with_perception(tiny_data, kw):
+    model, spec, clips = _spec_and_clips(tiny_data)
+    for c in clips:
+        s = clip_samples(spec, c, frames=ClipFrames(c), **kw)
+        assert len(s) == count_samples(spec, c, **kw) == len(sample_lengths(spec, c, **kw))
+        if kw.get("task") != "perception":
+            perc = [x for x in s if x.kind == "perception"]
+            assert len(perc) == len(c.keyframes) and all(x.weight == 0.5 for x in perc)
+            assert [x.kind for x in s].count("driving") == len(c.keyframes)  # eq. 2's samples are all still there
+
+
+@pytest.mark.slow
+def test_perception_warmup_trains_and_stamps_its_stage(tiny_data, tmp_path):
+    import json
+    cfg = SFTConfig.tiny_preset(data=tiny_data, out=tmp_path / "p", task="perception", batch_size=8, epochs=1.0, max_steps=2,
+                                save_every=100, tiny=SMALL, warmup_steps=1, max_clips=3, text_vqa=4)
+    train_sft(cfg)
+    meta = json.loads((tmp_path / "p" / "model" / "admemo_model.json").read_text())
+    assert [h["stage"] for h in meta["train_history"]] == ["perception"]
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "p" / "metrics.csv")))
+    assert len(rows) == 2 and all(r["nll_driving"] == "nan" and r["nll_perception"] != "nan" for r in rows)
+    assert all(r["nll_text_vqa"] == "nan" for r in rows)  # no rehearsal in the warm-up

@@ -61,6 +61,10 @@ class Preset:
     pretrain: dict | None = None
     """PretrainConfig overrides of the text-only pretraining stage (``admemo train text``) whose model every
     SFT row starts from; None: no pretraining (SFT starts from a new tiny VLA)."""
+    perception: dict | None = None
+    """SFTConfig overrides of the perception warm-up (``admemo train sft --task perception``; issue 10), after the
+    text pretraining and from its model: every SFT row, the learnability check and portability start from the
+    warmed-up model. None: not run."""
     learnability: dict | None = None
     """LearnabilityConfig overrides of the VQA learnability check (reference memory vs none, same budget),
     run before the tables; None: not run."""
@@ -86,6 +90,7 @@ PRESETS = {
     # drives at 2.52 m (not measured against a new model).
     "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                     pretrain=dict(steps=700, curriculum=0.5, memory_writing=0.25), rl_ablations=False,
+                    perception=dict(epochs=10.0),
                     rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
@@ -98,7 +103,7 @@ PRESETS = {
                        rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
-                       pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.5),
+                       pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.5), perception=dict(epochs=10.0),
                        learnability=dict(steps=300, eval_clips=60),
                        closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
@@ -295,6 +300,12 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         _stage(out, "text", lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
                                                                  **{**tiny_kw, **p.pretrain})), times)
         sft_init = {"init": out / "text" / "model"}
+    if p.perception is not None:  # the frames' grounding (issue 10): before the lanes, like the text stage
+        pc = mk_sft(data=data, out=out / "perception", task="perception", seed=cfg.seed, window=p.window,
+                    skip_invalid=cfg.skip_invalid, **{**{k: v for k, v in p.sft.items() if k == "tiny"}, **sft_init,
+                                                      **p.perception})
+        _stage(out, "perception", lambda: _perception(pc, data, cfg.seed), times)
+        sft_init = {"init": out / "perception" / "model"}
     if p.learnability is not None:  # can the backbone read memory at all? (issue 10 item 5)
         from admemo.training.learnability import LearnabilityConfig
         learn_kw = dict(sft_init)
@@ -337,7 +348,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
     order = lane_a + lane_b
     run_lanes(out, lane_a, lane_b, stages, cfg.lanes)
-    for n in ["data"] + (["text"] if p.pretrain is not None else []) + order:
+    for n in ["data"] + (["text"] if p.pretrain is not None else []) + (["perception"] if p.perception is not None else []) + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
 
     def metrics_of(tag):
@@ -368,6 +379,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     if p.pretrain is not None:
         pr = json.loads((out / "text" / "pretrain_report.json").read_text())
         extra += f"## Text-only pretraining\n\n{_pretrain_line(pr)}\n\n"
+    if p.perception is not None:
+        extra += f"## Perception warm-up\n\n{_perception_line(json.loads((out / 'perception' / 'perception_check.json').read_text()))}\n\n"
     if p.closed_loop is not None:
         extra += (out / "closed_loop" / "closed_loop.md").read_text() + "\n\n"
     if p.portability is not None:
@@ -388,6 +401,38 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
                                       "horizons": list(p.horizons), "wall_seconds": wall})
     print(md)
     return results
+
+
+PERCEPTION_CHECK_CLIPS = 20
+"""Test clips of the perception check that follows the perception warm-up."""
+
+
+def _perception(cfg: SFTConfig, data: Path, seed: int) -> None:
+    """The perception warm-up, then its check on the test split (OUT/perception/perception_check.json)."""
+    import itertools
+
+    from admemo.eval.perception import perception_check
+    from admemo.models.loading import load_policy
+    from admemo.schema.io import read_clips
+
+    model_dir = train_sft(cfg)
+    policy = load_policy(model_dir)
+    policy.eval()
+    clips = list(itertools.islice(read_clips(data / "test.parquet", on_invalid="skip" if cfg.skip_invalid else "raise"),
+                                  PERCEPTION_CHECK_CLIPS))
+    write_json(cfg.out / "perception_check.json", {"clips": len(clips), **perception_check(policy, policy.agent_spec, clips, seed=seed)})
+
+
+def _perception_line(r: dict) -> str:
+    """The perception check in words: state accuracy with the frames and with blank frames, their paired difference."""
+    g = r["frames_gain"]
+    verdict = ("the model reads its frames" if g["significant"] and g["diff"] > 0 else
+               "**the frames make no significant difference: the model does not see** (memory claims below cannot hold)")
+    ci = r.get("ci95", {}).get("state_acc", [float("nan")] * 2)
+    return (f"Perception prompts on {r['clips']} test clips ({r['keyframes']} keyframes), greedy: state accuracy "
+            f"{100 * r['state_acc']:.1f}% [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] with the frames, "
+            f"{100 * r['state_acc_blank']:.1f}% with blank frames; difference {100 * g['diff']:+.1f} pp "
+            f"[{100 * g['ci95'][0]:+.1f}, {100 * g['ci95'][1]:+.1f}] (paired bootstrap over clips): {verdict}.")
 
 
 def _pretrain_line(report: dict) -> str:

@@ -2,7 +2,8 @@
 
 Per clip: one driving sample per keyframe (weight 1; CoT + memory + trajectory), one memory-writing
 sample per keyframe (weight c1; skipped when c1 = 0, as for the all-way stop) and one VQA sample
-(weight c2). Memory inputs are teacher-forced (:func:`admemo.agent.memory.prompt_memory` with no own
+(weight c2); optionally one perception sample per keyframe (weight ``perception``, not in the paper;
+:func:`perception_sample`), or, for the perception warm-up (``task="perception"``), those alone. Memory inputs are teacher-forced (:func:`admemo.agent.memory.prompt_memory` with no own
 entries): the curated memory of earlier keyframes (``ours``), their CoT (``cot``), the curated text of
 ``spec.reference_kind`` (``reference``) or nothing (``none``). Baselines that do not write memory (``none``, ``cot``)
 keep the output grammar with an empty memory block.
@@ -15,8 +16,8 @@ from typing import Iterator
 
 from admemo.agent.grammar import render_memory_block
 from admemo.agent.memory import prompt_memory
-from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, driving_prompt, driving_target,
-                                  memwrite_prompt, memwrite_target, vqa_prompt)
+from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, build_memwrite, driving_prompt,
+                                  driving_target, memwrite_prompt, memwrite_target, vqa_prompt)
 from admemo.models.base import PromptInput
 from admemo.schema.clip import Clip
 
@@ -26,13 +27,35 @@ class SFTSample:
     prompt: PromptInput
     target: str
     weight: float
-    kind: str  # "driving" | "memwrite" | "vqa"
+    kind: str  # "driving" | "memwrite" | "vqa" | "perception"
     k: int | None = None  # the keyframe (index into clip.keyframes) of a driving / memory-writing sample
 
 
+def perception_sample(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, weight: float = 1.0) -> SFTSample:
+    """The perception sample of keyframe ``k`` (not in the paper): what the cameras show now, in memory text.
+
+    Prompt: the memory-writing prompt (:func:`admemo.agent.prompts.build_memwrite`) with every frame the
+    driving prompt shows (``spec.cameras`` x their counts: the front camera's motion included) and an empty
+    memory; target: the keyframe's curated memory entry, i.e. the state of every vehicle in view (the curation
+    drops statements about vehicles the cameras do not see). With nothing to copy, the states can only come
+    from the frames. The frames share the driving prompt's ``image_key``: they are the same frames.
+    """
+    kf = clip.keyframes[k]
+    prompt = build_memwrite(spec.replace(memory_mode="ours"), frames.for_spec(spec, kf.index), [], (clip.clip_id, kf.index))
+    return SFTSample(prompt, memwrite_target(clip, k), weight, "perception", k)
+
+
 def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
-                 frames: ClipFrames | None = None) -> list[SFTSample]:
+                 frames: ClipFrames | None = None, perception: float = 0.0, task: str = "agent") -> list[SFTSample]:
+    """The SFT samples of a clip, in a fixed order (:func:`count_samples` and :func:`sample_lengths` follow it).
+
+    ``task="agent"``: eq. 2's samples, plus a perception sample per keyframe when ``perception`` > 0;
+    ``task="perception"``: one perception sample per keyframe (weight 1) and nothing else."""
     frames = frames or ClipFrames(clip)
+    if task == "perception":
+        return [perception_sample(spec, clip, frames, k) for k in range(len(clip.keyframes))]
+    if task != "agent":
+        raise ValueError(f"SFT task must be 'agent' or 'perception', got {task!r}")
     writes_memory = spec.memory_mode in ("ours", "reference")
     out = []
     for k in range(len(clip.keyframes)):
@@ -41,23 +64,31 @@ def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
                              driving_target(spec, clip, k, None if writes_memory else ""), 1.0, "driving", k))
         if c1 > 0 and writes_memory:
             out.append(SFTSample(memwrite_prompt(spec, clip, frames, k, entries), memwrite_target(clip, k), c1, "memwrite", k))
+        if perception > 0:
+            out.append(perception_sample(spec, clip, frames, k, perception))
     if clip.mcq is not None and c2 > 0:
         out.append(SFTSample(vqa_prompt(spec, clip, frames, prompt_memory(spec, clip, len(clip.keyframes))),
                              answer_target(clip), c2, "vqa"))
     return out
 
 
-def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0) -> int:
+def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0, perception: float = 0.0,
+                  task: str = "agent") -> int:
     """len(clip_samples(...)) without building prompts or decoding frames."""
     n = len(clip.keyframes)
-    n += n if (c1 > 0 and spec.memory_mode in ("ours", "reference")) else 0
-    return n + int(clip.mcq is not None and c2 > 0)
+    if task == "perception":
+        return n
+    per_kf = 1 + int(c1 > 0 and spec.memory_mode in ("ours", "reference")) + int(perception > 0)
+    return n * per_kf + int(clip.mcq is not None and c2 > 0)
 
 
-def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0) -> list[int]:
+def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0, perception: float = 0.0,
+                   task: str = "agent") -> list[int]:
     """A cheap length key (characters of memory + question + target text; no prompts built, no frames
     decoded) of each of ``clip_samples(...)``'s samples, in the same order, for length-sorted micro-batches.
     The fixed parts of a prompt (frames, history, instructions) are the same for every sample of a kind."""
+    if task == "perception":
+        return [len(memwrite_target(clip, k)) for k in range(len(clip.keyframes))]
     writes_memory = spec.memory_mode in ("ours", "reference")
     out = []
     for k in range(len(clip.keyframes)):
@@ -66,6 +97,8 @@ def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.
         out.append(n)
         if c1 > 0 and writes_memory:
             out.append(mem + len(memwrite_target(clip, k)))
+        if perception > 0:
+            out.append(len(memwrite_target(clip, k)))
     if clip.mcq is not None and c2 > 0:
         q = clip.mcq
         mem = sum(len(e or "") + 10 for e in prompt_memory(spec, clip, len(clip.keyframes)))

@@ -54,6 +54,13 @@ class SFTConfig:
     """Run directory: checkpoint/, metrics.csv, sft_config.json, and the final model/."""
     memory_mode: Literal["none", "cot", "ours"] = "ours"
     """What the driving prompts remember: nothing, the past CoT, or the past memory entries (AD-Memo)."""
+    task: Literal["agent", "perception"] = "agent"
+    """What to train. ``agent``: eq. 2's samples (driving, memory writing with c1, VQA with c2). ``perception``:
+    the perception warm-up (not in the paper): one sample per keyframe, the driving prompt's frames with an
+    empty memory, target the keyframe's curated memory entry (``samples.perception_sample``); memory_mode, c1,
+    c2, text_vqa and memory_noise do not apply. The CPU stand-in for the visual grounding a pretrained VLM brings:
+    a tiny VLA trained on eq. 2 alone ignores its frames (blank frames gave the same memory and trajectories),
+    one warmed up first writes its memory from them (docs/design.md 8d)."""
     init: Path | None = None
     """Start from this saved model (tiny or hf directory); default: a new tiny VLA."""
     backend: Literal["tiny", "hf"] = "tiny"
@@ -99,6 +106,9 @@ class SFTConfig:
     ``group_by_length`` it does not change which samples share a batch: sorting whole batches by length
     grouped samples of one kind of behaviour together and made driving worse (measured: Avg. ADE 4.32 vs
     1.93 m, paired difference +2.39 m [+1.64, +3.06], no memory, quick data; docs/design.md 8c)."""
+    perception: float = 0.0
+    """Weight of one perception sample per keyframe added to the ``agent`` task's samples (0 = none; not in the
+    paper): keeps the frames' grounding of the perception warm-up through SFT."""
     text_vqa: int = 0
     """Generated text-only VQA samples added to every batch, with weight c2 (0 = none; not in the paper):
     episodes of :mod:`admemo.training.pretrain` (reference memory, no frames, the full question mix), drawn
@@ -131,7 +141,8 @@ class SFTConfig:
         from admemo.cli import checks
         checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
         checks.at_least(self, 1, "micro_batches", "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
-        checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2")
+        checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2",
+                        "perception")
         checks.unit_closed(self, "min_lr_factor", "memory_noise")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail("betas", "two numbers in [0, 1)", self.betas)
@@ -207,7 +218,7 @@ def micro_split(samples: list, lengths: list[int] | None, k: int) -> list[list]:
 def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
     """The ``cfg.text_vqa`` generated text-only VQA samples of optimiser step ``step`` (weight c2, kind
     ``text_vqa``): a pure function of (seed, step); the episode mix is :class:`PretrainConfig`'s full phase."""
-    if not cfg.text_vqa or cfg.c2 <= 0:
+    if not cfg.text_vqa or cfg.c2 <= 0 or cfg.task != "agent":
         return []
     from admemo.training.pretrain import PretrainConfig, draw_episode, text_spec, vqa_text_sample
     pc, spec = PretrainConfig(window=cfg.window), text_spec(model, cfg.window)
@@ -253,12 +264,13 @@ def train_sft(cfg: SFTConfig) -> Path:
     else:
         cams, fpc = data_cameras(clips[0], cfg.cameras, cfg.frames_per_camera)
     spec = spec_for(model, cfg.memory_mode, cfg.window).replace(cameras=list(cams), frames_per_camera=list(fpc))
-    stamp_model(model, spec, clips[0], "sft", cfg.out, config_to_dict(run_cfg))
+    stamp_model(model, spec, clips[0], "sft" if cfg.task == "agent" else "perception", cfg.out, config_to_dict(run_cfg))
     dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
     model.to(dev)
     frames = [ClipFrames(c) for c in clips]
-    index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, cfg.c1, cfg.c2))]
-    lengths = [n for c in clips for n in sample_lengths(spec, c, cfg.c1, cfg.c2)] if cfg.micro_batches > 1 else None
+    sample_kw = dict(c1=cfg.c1, c2=cfg.c2, perception=cfg.perception, task=cfg.task)
+    index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, **sample_kw))]
+    lengths = [n for c in clips for n in sample_lengths(spec, c, **sample_kw)] if cfg.micro_batches > 1 else None
     if lengths is not None and len(lengths) != len(index):
         raise AssertionError(f"sample_lengths gave {len(lengths)} lengths for {len(index)} samples")
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
@@ -284,10 +296,10 @@ def train_sft(cfg: SFTConfig) -> Path:
         if ci not in cache:
             if len(cache) > 256:
                 cache.clear()
-            cache[ci] = clip_samples(spec, clips[ci], cfg.c1, cfg.c2, frames[ci])
+            cache[ci] = clip_samples(spec, clips[ci], frames=frames[ci], **sample_kw)
         return cache[ci][si]
 
-    bar = tqdm(total=total, initial=step, desc=f"sft[{cfg.memory_mode}]", disable=rank != 0)
+    bar = tqdm(total=total, initial=step, desc=f"sft[{cfg.memory_mode if cfg.task == 'agent' else cfg.task}]", disable=rank != 0)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
     t0 = time.perf_counter()
     while step < total:
@@ -296,7 +308,7 @@ def train_sft(cfg: SFTConfig) -> Path:
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
         chosen = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
         batch = [sample(*index[i]) for i in chosen]
-        if cfg.memory_noise > 0 and cfg.memory_mode == "ours":
+        if cfg.memory_noise > 0 and cfg.memory_mode == "ours" and cfg.task == "agent":
             batch = noisy_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
                                  [frames[index[i][0]] for i in chosen])
         extra = rehearsal(model, cfg, step)
@@ -333,7 +345,7 @@ def train_sft(cfg: SFTConfig) -> Path:
             torch.distributed.all_reduce(loss_all)
         if logger:
             with torch.no_grad():
-                kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa", "text_vqa")}
+                kinds = {k: [i for i, s in enumerate(local) if s.kind == k] for k in ("driving", "vqa", "text_vqa", "perception")}
                 logger.log(step, {"loss": float(loss_all), "grad_norm": float(gn),
                                   "lr": sched.get_last_lr()[-1], "tokens_per_s": float(ntok) * step / (time.perf_counter() - t0),
                                   "step_s": time.perf_counter() - t_step,

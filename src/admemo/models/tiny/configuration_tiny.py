@@ -6,6 +6,8 @@ model's ``config.json`` names its type and ``AutoConfig.from_pretrained(dir)`` r
 
 Model directories saved before this (a plain JSON of the same fields, no ``model_type``) still load:
 :meth:`TinyVLAConfig.from_legacy_json` reads them, and saving such a model again writes the new format.
+A ``config.json`` without the image-encoder fields (``vision_pool``, ``vision_center``: saved before
+2026-12-17) loads with the encoder it was trained with (``LEGACY_VISION``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ from admemo.errors import AdmemoError
 LEGACY_KEYS = ("vocab_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_positions",
                "image_height", "image_width", "visual_tokens_per_frame", "n_bins", "traj_stride", "hist_stride")
 """The fields of the pre-``transformers`` tiny config.json (all ints)."""
+
+LEGACY_VISION = {"vision_pool": "avg", "vision_center": False}
+"""The image encoder of models saved before ``vision_pool`` / ``vision_center`` existed."""
 
 
 @strict
@@ -47,6 +52,12 @@ class TinyVLAConfig(PreTrainedConfig):
     """Frame width (pixels) the model is built for."""
     visual_tokens_per_frame: int = 4
     """The CNN's output grid (2 x 2) gives this many tokens per frame."""
+    vision_pool: str = "max"
+    """How the CNN's feature map is pooled to the token grid: ``"max"`` or ``"avg"``. With ``"avg"`` a car a few
+    pixels wide is averaged away: the visual tokens varied by 0.5% of their norm across a clip's keyframes and
+    the trained decoder ignored the frames (blank frames gave the same memory and trajectories; docs/design.md)."""
+    vision_center: bool = True
+    """Standardise pixels as (x - 0.5) / 0.25 before the CNN (False: x in [0, 1], the encoder before 2026-12-17)."""
     n_bins: int = 128
     """Trajectory token bins."""
     traj_stride: int = 8
@@ -69,6 +80,8 @@ class TinyVLAConfig(PreTrainedConfig):
                 raise ValueError(f"TinyVLAConfig.{k} must be >= 1, got {getattr(self, k)}")
         if self.hidden_size % self.num_heads:
             raise ValueError(f"TinyVLAConfig.hidden_size ({self.hidden_size}) must be a multiple of num_heads ({self.num_heads})")
+        if self.vision_pool not in ("max", "avg"):
+            raise ValueError(f"TinyVLAConfig.vision_pool must be 'max' or 'avg', got {self.vision_pool!r}")
         g = round(self.visual_tokens_per_frame ** 0.5)
         if g * g != self.visual_tokens_per_frame:
             raise ValueError(f"TinyVLAConfig.visual_tokens_per_frame must be a square (a g x g grid), got {self.visual_tokens_per_frame}")
@@ -95,7 +108,7 @@ class TinyVLAConfig(PreTrainedConfig):
         d = json.loads(Path(path).read_text())
         if not cls.is_legacy_json(d):
             raise AdmemoError(f"{path}: not a legacy tiny config (keys {sorted(d)})")
-        return cls(**d)
+        return cls(**d, **LEGACY_VISION)
 
 
 from admemo.models.registry import register_auto_classes  # noqa: E402

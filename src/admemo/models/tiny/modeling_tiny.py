@@ -29,7 +29,7 @@ from admemo.agent.grammar import IMAGE
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.errors import AdmemoError
 from admemo.models.base import Policy, PromptInput, Sample, quiet_progress_bars, sample_top_p
-from admemo.models.tiny.configuration_tiny import TinyVLAConfig
+from admemo.models.tiny.configuration_tiny import LEGACY_VISION, TinyVLAConfig
 from admemo.models.tiny.tokenizer import TextCodec
 
 
@@ -43,20 +43,24 @@ def _cache_of(out):
 
 
 class ImageEncoder(nn.Module):
-    """(N, 3, H, W) float in [0, 1] -> (N, V, D) with V = 4 (a 2 x 2 grid)."""
+    """(N, 3, H, W) float in [0, 1] -> (N, V, D), V = g * g tokens (a g x g grid of the pooled feature map).
 
-    def __init__(self, d: int, v: int):
+    ``pool``: ``"max"`` (a small object keeps its response) or ``"avg"``; ``center``: standardise the pixels
+    as (x - 0.5) / 0.25 first (see :class:`TinyVLAConfig`)."""
+
+    def __init__(self, d: int, v: int, pool: str = "max", center: bool = True):
         super().__init__()
         g = int(round(v**0.5))
+        self.center = center
         self.net = nn.Sequential(  # 4x4 patchify, then two strided convs: cheap on a CPU
             nn.Conv2d(3, 32, 4, stride=4), nn.GELU(),
             nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.GELU(),
             nn.Conv2d(64, 64, 3, stride=2, padding=1), nn.GELU(),
-            nn.AdaptiveAvgPool2d((g, g)))
+            nn.AdaptiveMaxPool2d((g, g)) if pool == "max" else nn.AdaptiveAvgPool2d((g, g)))
         self.proj = nn.Linear(64, d)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        f = self.net(x)  # (N, 64, g, g)
+        f = self.net((x - 0.5) / 0.25 if self.center else x)  # (N, 64, g, g)
         return self.proj(f.flatten(2).transpose(1, 2))
 
 
@@ -77,7 +81,7 @@ class TinyVLA(PreTrainedModel, Policy):
             raise AdmemoError("TinyVLA needs a tokenizer: pass codec=TextCodec(...) or a config with vocab_size and token ids")
         super().__init__(config)
         self.codec = codec
-        self.vision = ImageEncoder(config.hidden_size, config.visual_tokens_per_frame)
+        self.vision = ImageEncoder(config.hidden_size, config.visual_tokens_per_frame, config.vision_pool, config.vision_center)
         lc = LlamaConfig(vocab_size=config.vocab_size, hidden_size=config.hidden_size,
                          intermediate_size=config.intermediate_size, num_hidden_layers=config.num_layers,
                          num_attention_heads=config.num_heads, num_key_value_heads=config.num_heads,
@@ -235,8 +239,9 @@ class TinyVLA(PreTrainedModel, Policy):
         if TinyVLAConfig.is_legacy_json(raw):
             model = cls._from_legacy(path)
         else:
+            old = {k: v for k, v in LEGACY_VISION.items() if k not in raw}  # saved before these fields existed
             with quiet_progress_bars():
-                model, info = super().from_pretrained(path, *args, output_loading_info=True, **kwargs)
+                model, info = super().from_pretrained(path, *args, output_loading_info=True, **old, **kwargs)
             bad = {k: v for k, v in info.items() if k in ("missing_keys", "unexpected_keys", "mismatched_keys") and v}
             if bad:
                 raise AdmemoError(f"{path}: model.safetensors does not match config.json ({bad})")
