@@ -12,6 +12,7 @@ from safetensors.torch import save_file
 from admemo.errors import AdmemoError
 from admemo.models.loading import load_policy
 from admemo.models.registry import MODEL_FILE, backend_of, read_agent_spec
+from admemo.models.tiny.configuration_tiny import LEGACY_VISION
 from admemo.schema import read_clips
 from admemo.training.samples import clip_samples
 from admemo.training.sft import spec_for
@@ -78,8 +79,10 @@ def test_unknown_backend_is_a_named_error(tiny_model_factory, tmp_path):
 
 
 def test_legacy_tiny_dir_still_loads(tiny_model_factory, tiny_data, tmp_path):
-    """A directory in the format before the tiny model was a transformers model (no model_type, no lm_head)."""
-    m = tiny_model_factory()
+    """A directory in the format before the tiny model was a transformers model (no model_type, no lm_head).
+
+    Such a model was trained with the encoder of its time (``LEGACY_VISION``), so the reference model uses it too."""
+    m = tiny_model_factory(**LEGACY_VISION)
     d = tmp_path / "old"
     d.mkdir()
     c = m.config

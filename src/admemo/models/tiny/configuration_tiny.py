@@ -88,8 +88,11 @@ class TinyVLAConfig(PreTrainedConfig):
 
     @classmethod
     def from_overrides(cls, overrides: dict) -> "TinyVLAConfig":
-        """The defaults with ``overrides`` (``--tiny KEY VALUE ...``); AdmemoError on an unknown key or bad size."""
-        known = set(LEGACY_KEYS) - {"vocab_size"}  # the sizes; the vocabulary and token ids come from the tokenizer
+        """The defaults with ``overrides`` (``--tiny KEY VALUE ...``); AdmemoError on an unknown key or bad size.
+
+        The keys are the sizes and the image encoder's ``vision_pool`` / ``vision_center`` (the command line's
+        ``--tiny`` takes integers only, so those two are set from Python)."""
+        known = (set(LEGACY_KEYS) - {"vocab_size"}) | set(LEGACY_VISION)  # the vocabulary and token ids come from the tokenizer
         unknown = sorted(set(overrides) - known)
         if unknown:
             raise AdmemoError(f"--tiny: unknown TinyVLAConfig keys {unknown} (known: {sorted(known)})")
