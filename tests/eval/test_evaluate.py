@@ -1,6 +1,7 @@
 """eval: keyframes 'before the GT stop' under App. B.1's rule; MCQ of any width through `evaluate`."""
 
 import dataclasses
+import json
 
 import numpy as np
 
@@ -54,3 +55,9 @@ def test_evaluate_with_3_and_7_options(tiny_model_factory, tiny_data, tmp_path):
     assert mask.dtype == bool and mask.tolist() == [[False, False, True, False, False, False, False],
                                                     [False, True, False, False, False, False, True]]
     assert chosen.shape == (2, 2) and np.issubdtype(chosen.dtype, np.integer) and ids.tolist() == [0, 1]
+    lines = [json.loads(s) for s in (out / "written_memory.jsonl").read_text().splitlines()]
+    assert [r["clip_id"] for r in lines] == [c.clip_id for c in clips]
+    for r, c in zip(lines, clips):
+        assert r["reference"] == [kf.memory for kf in c.keyframes]
+        assert len(r["rollouts"]) == 2 and all(len(ro) == len(c.keyframes) for ro in r["rollouts"])
+        assert all(e is None or isinstance(e, str) for ro in r["rollouts"] for e in ro)

@@ -6,8 +6,8 @@ import pytest
 
 from admemo.agent.spec import AgentSpec
 from admemo.curation.allway import arrival_mcq, question_vehicles
-from admemo.eval.memory import (clip_memory_sums, entry_fidelity, first_arrival_ages, memory_report, own_entries,
-                                read_answer)
+from admemo.eval.memory import (arrival_hits, clip_memory_sums, entry_fidelity, first_arrival_ages, memory_report,
+                                own_entries, read_answer)
 from admemo.schema.clip import MCQ, Keyframe
 from tests.conftest import make_clip
 
@@ -98,6 +98,22 @@ def test_entry_fidelity_by_hand():
         entry_fidelity("ego waits", "The left car stays still.")  # a reference outside the grammar is an error
 
 
+def test_arrival_hits_within_one_keyframe():
+    assert arrival_hits(TWO, TWO) == (2, 2)
+    late = TWO[:4] + ["ego waits; left car almost arrives", "ego waits; left car arrives"] + TWO[6:]  # 1 keyframe late
+    assert arrival_hits(late, TWO) == (2, 2)
+    later = TWO[:4] + ["ego waits; left car almost arrives"] * 2 + ["ego waits; left car arrives"]  # 2 late: a miss
+    assert arrival_hits(later, TWO) == (1, 2)
+    early = ["ego arrives"] + TWO[1:]  # an extra 'arrives' costs nothing here (recall); the right one still counts
+    assert arrival_hits(early, TWO) == (2, 2)
+    wrong_car = [e.replace("left car arrives", "right car arrives") for e in TWO]
+    assert arrival_hits(wrong_car, TWO) == (1, 2)
+    assert arrival_hits([None] * 7, TWO) == (0, 2)
+    assert arrival_hits(TWO, ["ego waits"] * 7) == (0, 0)
+    with pytest.raises(ValueError):
+        arrival_hits(TWO, ["The left car stays still."] * 7)  # a reference outside the grammar is an error
+
+
 def test_clip_sums_and_report_by_hand():
     m = _mcq(["ego", "left car"], {"ego": 2.4, "left car": 1.2})
     clip = _clip(TWO, m)
@@ -108,6 +124,7 @@ def test_clip_sums_and_report_by_hand():
     assert s["memory_fidelity"] == (14 + 7, 28)
     assert s["memory_exact"] == (7 + 3, 14)
     assert s["memory_invented"] == (0, 14 + 8)
+    assert s["memory_arrivals"] == (2 + 0, 4)  # ego at keyframe 1, left car at 4; the bad rollout writes neither
     assert s["reader_acc_own"] == (1, 2) and s["reader_abstain_own"] == (1, 2)
     assert s["reader_acc_reference"] == (1.0, 1.0)
     s3 = clip_memory_sums(clip, None, SPEC.replace(window=3))

@@ -3,7 +3,10 @@
 K rollouts per clip with their own memories (temperature 0.6, top-p 0.98), every metric of App. B.1
 (ADE, FDE, corner distance, the stop metrics), MCQ accuracy over (clip, rollout) answers and decode
 success rates per part, each with a clip-bootstrap 95% CI. Writes ``predictions.npz``
-(docs/format.md), ``metrics.json`` and ``metrics.md``.
+(docs/format.md), ``metrics.json``, ``metrics.md`` and ``written_memory.jsonl`` (one line per clip:
+``clip_id``, the curated ``reference`` entries and, per rollout, the entries the model wrote at each
+keyframe, oldest first, null where the memory block did not decode; in memory modes that write none the
+rollouts hold the CoT or nulls), so the memory a model wrote can be read and analysed after the run.
 
 Both embedded worlds (:func:`world_of`): all-way stop — keyframes before the ground-truth stop (the
 ego's last stop in the clip, found with the App. B.1 rule that the metrics use: speed < 0.5 m/s for
@@ -41,7 +44,7 @@ from admemo.models.registry import check_frame_sizes
 from admemo.rollout.engine import run_rollouts
 from admemo.schema.clip import FUTURE_STEPS, Clip
 from admemo.schema.io import SkipReport, read_clips
-from admemo.training.common import write_json
+from admemo.training.common import write_json, write_jsonl
 from admemo.training.sft import spec_for
 
 log = logging.getLogger(__name__)
@@ -257,6 +260,8 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                   mcq_clip_index=np.array(mcq_clip, np.int64), decode_ok=np.array(ok, bool))
     save_predictions(out / "predictions.npz", **arrays)
     save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures
+    write_jsonl(out / "written_memory.jsonl", [{"clip_id": c.clip_id, "reference": [kf.memory for kf in c.keyframes],
+                                                "rollouts": o} for c, o in zip(clips, own)])
     res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.seed)
     # -- memory itself (issue 10 item 5, admemo.eval.memory): fidelity of the written memory, rule-based reader
     memory_error = None

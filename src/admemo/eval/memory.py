@@ -15,7 +15,12 @@ whether that memory carries the arrival information.
 *Fidelity.* Per (keyframe, rollout, vehicle of the reference entry): does the model's written
 state equal the reference state (``memory_fidelity``); per (keyframe, rollout): is the written
 entry exactly the reference entry, whitespace-normalised (``memory_exact``); and the share of
-written statements about vehicles the reference does not mention (``memory_invented``). Entries are
+written statements about vehicles the reference does not mention (``memory_invented``); and per
+(rollout, reference arrival event: vehicle v "arrives" in the reference entry of keyframe i) whether the
+rollout's own memory says "v arrives" at keyframe i - 1, i or i + 1 (``memory_arrivals``, the recall of
+arrival events within one keyframe = 0.4 s, inside the questions' 0.5 s tie band). Arrival events are what
+the arrival-order questions ask about: a memory can get most states right (waits, approaches) and still
+carry no arrival the reader could use. Entries are
 parsed with the one grammar parser :func:`admemo.curation.memory.parse_memory_entry` (reference
 strictly, the model's leniently: statements outside the grammar are dropped, i.e. count as wrong).
 
@@ -38,7 +43,7 @@ from admemo.curation.memory import arrival_ages, parse_memory_entry
 from admemo.metrics.bootstrap import bootstrap_cis
 from admemo.schema.clip import MCQ, Clip
 
-MEMORY_KEYS = ("memory_fidelity", "memory_exact", "memory_invented", "reader_acc_own", "reader_abstain_own",
+MEMORY_KEYS = ("memory_fidelity", "memory_exact", "memory_invented", "memory_arrivals", "reader_acc_own", "reader_abstain_own",
                "reader_acc_reference")
 
 
@@ -79,6 +84,24 @@ def entry_fidelity(own: str | None, reference: str) -> EntryFidelity:
                          sum(v not in ref for v in mine), len(mine))
 
 
+ARRIVAL_TOLERANCE = 1
+"""Keyframes (0.4 s each) an own-memory "arrives" may be off from the reference one and still count."""
+
+
+def arrival_events(entries: list[str | None], strict: bool = False) -> set[tuple[int, str]]:
+    """(keyframe index, vehicle) of every "<vehicle> arrives" statement in ``entries`` (oldest first)."""
+    return {(i, v) for i, e in enumerate(entries) if e
+            for v, st in parse_memory_entry(e, strict=strict).items() if st == "arrives"}
+
+
+def arrival_hits(own: list[str | None], reference: list[str]) -> tuple[int, int]:
+    """(reference arrival events that ``own`` also writes within ARRIVAL_TOLERANCE keyframes, reference events)."""
+    ref = arrival_events(reference, strict=True)
+    mine = arrival_events(own)
+    d = range(-ARRIVAL_TOLERANCE, ARRIVAL_TOLERANCE + 1)
+    return sum(any((i + k, v) in mine for k in d) for i, v in ref), len(ref)
+
+
 def clip_memory_sums(clip: Clip, own: list[list[str | None]] | None, spec: AgentSpec) -> dict[str, tuple[float, float]]:
     """Per-clip (sum, count) of every memory metric.
 
@@ -95,6 +118,8 @@ def clip_memory_sums(clip: Clip, own: list[list[str | None]] | None, spec: Agent
         out["memory_fidelity"] = (sum(x.state_match for x in f), sum(x.states for x in f))
         out["memory_exact"] = (sum(x.exact for x in f), len(f))
         out["memory_invented"] = (sum(x.invented for x in f), sum(x.written for x in f))
+        hits = [arrival_hits(r, [kf.memory for kf in clip.keyframes]) for r in own]
+        out["memory_arrivals"] = (sum(h for h, _ in hits), sum(n for _, n in hits))
     if clip.mcq is not None:
         if own is not None:
             ours = spec.replace(memory_mode="ours")

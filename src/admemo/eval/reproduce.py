@@ -79,15 +79,14 @@ class Preset:
 
 
 PRESETS = {
-    # CPU, 2 cores: measured 677 s (+ 83 s install) from a fresh clone on 2026-12-17 (README); 946 s on 2026-12-16
-    # with the Table 2 ablations, which are left out now (rl_ablations=False). Text pretraining (a short one, a quarter of it memory writing), every
-    # row of Table 1 with SFT that rehearses the generated text VQA (text_vqa) in length-sorted micro-batches, the
-    # learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny VLA the model does
-    # not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained one with rehearsal,
-    # reference memory 84% vs 36% for no memory (2026-12-16, 1000 pretraining steps, 6 epochs; 700 and 5 here to
-    # save time). On 2026-12-16 the pretrained init cost driving (no memory: Avg. ADE 3.6-3.9 m vs 1.9 m from a new
-    # model; docs/design.md 8c); with the memory-writing samples in the pretraining the 2026-12-17 run's no-memory row
-    # drives at 2.52 m (not measured against a new model).
+    # CPU, 2 cores: measured 742 s (+ 85 s install) from a fresh clone on 2026-12-17 with the perception warm-up
+    # (README; 677 s before it). The Table 2 ablations are left out (rl_ablations=False). Text pretraining (a short
+    # one, a quarter of it memory writing), the perception warm-up (memory writing from the frames alone) and its
+    # check, every row of Table 1 with SFT that rehearses the generated text VQA (text_vqa) in length-sorted
+    # micro-batches, the learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny
+    # VLA the model does not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained
+    # one with rehearsal it does (reference memory 47.5% vs 29.2% for no memory, paired CI [+6.7, +30.0], 2026-12-17).
+    # Without the warm-up the tiny VLA ignored its frames (docs/design.md 8d).
     "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                     pretrain=dict(steps=700, curriculum=0.5, memory_writing=0.25), rl_ablations=False,
                     perception=dict(epochs=10.0),

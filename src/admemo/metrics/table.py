@@ -12,7 +12,8 @@ COLUMNS = [  # key, header, is a rate (shown in %)
     ("mcq_acc", "MCQ Acc. ↑", True), ("decode_rate", "Decode ↑", True),
     # memory itself (admemo.eval.memory; not in the paper)
     ("memory_fidelity", "Mem. fidelity ↑", True), ("memory_exact", "Mem. exact ↑", True),
-    ("memory_invented", "Mem. invented ↓", True), ("reader_acc_own", "Reader (own mem.) ↑", True),
+    ("memory_invented", "Mem. invented ↓", True), ("memory_arrivals", "Mem. arrivals ↑", True),
+    ("reader_acc_own", "Reader (own mem.) ↑", True),
     ("reader_acc_reference", "Reader (ref. mem.) ↑", True),
 ]
 RATE_KEYS = frozenset(k for k, _, rate in COLUMNS if rate)
