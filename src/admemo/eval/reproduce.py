@@ -95,8 +95,9 @@ PRESETS = {
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
                     learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
                     closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
-    # CPU, 2 cores: measured 3098 s (+ 104 s install) from a fresh clone on 2026-12-17 (README). Text pretraining first
-    # (admemo train text, half of each batch memory writing), then
+    # CPU, 2 cores: measured 3031 s (+ 84 s install) from a fresh clone on 2026-12-17 (README), C1 and C3 with paired
+    # CIs excluding 0. Text pretraining first (admemo train text, half of each batch memory writing), the perception
+    # warm-up, then
     # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
     "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
                        rl=dict(steps=10, clips_per_step=6, k=6),
@@ -129,7 +130,7 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "standard", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, measured 11.3 min on 2 cores), standard (CPU, measured 52 min;
+    """Scale of the run (values listed above): quick (CPU, measured 13.8 min on 2 cores with the install), standard (CPU, measured 51.9 min;
     adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
