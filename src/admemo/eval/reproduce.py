@@ -150,6 +150,11 @@ class ReproduceConfig:
     or both (all-way first)."""
     general_overrides: dict = field(default_factory=dict)
     """GeneralPreset field overrides of the general-driving part (for the reduced CI test)."""
+    rl_seeds: tuple[int, ...] = ()
+    """Extra RL seeds (besides ``seed``) for AD-Memo's Da Capo row and, where the preset runs the Table 2 ablations,
+    trajectory-level GRPO; tables.md then gets "RL over seeds" (per-seed values, seed-pooled paired comparisons;
+    :mod:`admemo.eval.seeds`). Each seed is one more RL run and eval per row (standard: about 7 min per run on 2 cores,
+    two in parallel), so no preset turns it on."""
 
     def __post_init__(self):
         from admemo.cli import checks
@@ -328,6 +333,15 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             init=out / f"sft_{mode}" / "model", data=data, out=out / tag, memory_mode=mode, variant=variant,
             seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
         ev_stage(out / tag / "model", mode, "memory", tag, [tag])
+    seed_rows = {v: [cfg.seed, *[s for s in cfg.rl_seeds if s != cfg.seed]] for v in
+                 (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
+    for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
+        for s in seeds[1:]:
+            tag = f"rl_ours_{variant}_s{s}"
+            stages[tag] = (["sft_ours"], lambda variant=variant, s=s, tag=tag: train_rl(mk_rl(
+                init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
+                seed=s, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
+            ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
     for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
         for T in p.horizons:
             ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
@@ -386,6 +400,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     if p.portability is not None:
         extra += ("## Portability (Table 4 analogue: a text-only answerer given AD-Memo's own memory vs none)\n\n"
                   + (out / "portability" / "portability.md").read_text() + "\n\n")
+    if seed_rows:
+        extra += _seeds_extra(out, seed_rows, cfg.seed)
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
     _figures(out, rl_runs, hz, p.horizons, data)
@@ -491,6 +507,22 @@ def claims_table(out: Path, n_boot: int = 1000, seed: int = 0, rows: set[str] | 
             table[n][m] = pair
     parts = [difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in claims]
     return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
+
+
+def _seeds_extra(out: Path, seed_rows: dict[str, list[int]], seed: int) -> str:
+    """tables.md section "RL over seeds": AD-Memo's RL rows over their seeds vs the SFT model and no memory."""
+    from admemo.eval.seeds import seeds_section
+    names = {"dacapo": "AD-Memo (Ours)", "grpo_traj": "GRPO (traj-level reward)"}
+    groups, seeds_of = {}, {}
+    for v, seeds in seed_rows.items():  # the first seed is the table's own row
+        groups[names[v]] = [out / "eval" / (f"rl_ours_{v}" if i == 0 else f"rl_ours_{v}_s{s}") for i, s in enumerate(seeds)]
+        seeds_of[names[v]] = seeds
+    for n, t in (("AD-Memo (SFT only)", "sft_ours_ours"), ("No mem. (SFT+Da Capo)", "rl_none_dacapo")):
+        groups[n], seeds_of[n] = [out / "eval" / t], [seed]
+    pairs = [("AD-Memo (Ours)", b) for b in ("GRPO (traj-level reward)", "AD-Memo (SFT only)", "No mem. (SFT+Da Capo)")
+             if b in groups]
+    return ("## RL over seeds (AD-Memo's RL rows, one RL run per seed; one seed for the other rows)\n\n"
+            + seeds_section(groups, seeds_of, pairs, seed=seed) + "\n\n")
 
 
 def _figures(out: Path, rl_runs: dict, hz: dict, horizons, data: Path) -> None:
