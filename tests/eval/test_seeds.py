@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from admemo.eval.seeds import per_seed_table, pooled_rows, seeds_section
+from admemo.eval.seeds import per_seed_table, pooled_rows, seed_sums, seeds_section
 from admemo.metrics.predictions import save_predictions
 
 
@@ -25,13 +25,13 @@ def test_pooling_adds_the_seeds_rollouts(tmp_path):
     a0 = _eval_dir(tmp_path / "a0", 1.0, [[0, 0], [0, 1], [1, 1]])
     a1 = _eval_dir(tmp_path / "a1", 3.0, [[0, 0], [0, 0], [0, 1]])
     b = _eval_dir(tmp_path / "b", 0.5, [[1, 1], [1, 1], [1, 1]])
-    rows = pooled_rows({"A": [a0, a1], "B": [b]})
+    rows = pooled_rows(seed_sums({"A": [a0, a1], "B": [b]}))
     s, c = rows["A"]["avg_ade"]
     assert s.shape == (3,) and np.allclose(s / c, 2.0)  # every waypoint 1 m and 3 m off: pooled mean 2 m
     s, c = rows["A"]["mcq_acc"]
     assert s.tolist() == [4, 3, 1] and c.tolist() == [4, 4, 4]  # correct answers over both seeds' K = 2 rollouts
     assert rows["B"]["mcq_acc"][0].tolist() == [0, 0, 0]
-    table = per_seed_table({"A": [a0, a1]}, {"A": [0, 7]})
+    table = per_seed_table(seed_sums({"A": [a0, a1]}), {"A": [0, 7]})
     assert "| A | 0 | 1.000 |" in table and "| A | 7 | 3.000 |" in table
     sec = seeds_section({"A": [a0, a1], "B": [b]}, {"A": [0, 7], "B": [0]}, [("A", "B")], n_boot=200)
     line = next(l for l in sec.splitlines() if l.startswith("| A − B | avg_ade"))
@@ -43,4 +43,4 @@ def test_pooling_adds_the_seeds_rollouts(tmp_path):
 def test_missing_predictions_is_a_named_error(tmp_path):
     from admemo.errors import AdmemoError
     with pytest.raises(AdmemoError, match="predictions.npz"):
-        pooled_rows({"A": [tmp_path / "nope"]})
+        seed_sums({"A": [tmp_path / "nope"]})

@@ -21,7 +21,7 @@ import torch
 from admemo.agent.grammar import MEM_END, MEM_START
 from admemo.agent.prompts import STOP, AgentSpec, ClipFrames
 from admemo.eval.memory import entry_fidelity
-from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
+from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap, ratio
 from admemo.models.base import Policy, PromptInput
 from admemo.schema.clip import Clip
 from admemo.training.samples import perception_sample
@@ -58,7 +58,7 @@ def perception_check(policy: Policy, spec: AgentSpec, clips: list[Clip], max_new
             sums["exact" + tag][1].append(len(fid))
     arrays = {k: (np.asarray(s, float), np.asarray(n, float)) for k, (s, n) in sums.items()}
     out: dict = {"keyframes": int(arrays["exact"][1].sum())}
-    out.update({k: float(s.sum() / n.sum()) if n.sum() else float("nan") for k, (s, n) in arrays.items()})
+    out.update({k: ratio(s, n) for k, (s, n) in arrays.items()})
     out["ci95"] = {k: list(v) for k, v in bootstrap_cis(arrays, n_boot, seed).items()} if n_boot else {}
     d = paired_bootstrap(arrays["state_acc"], arrays["state_acc_blank"], n_boot, seed)
     out["frames_gain"] = {"diff": d.diff, "ci95": list(d.ci), "significant": d.significant}

@@ -337,7 +337,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
                  (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
     for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
         for s in seeds[1:]:
-            tag = f"rl_ours_{variant}_s{s}"
+            tag = _seed_tag(variant, s)
             stages[tag] = (["sft_ours"], lambda variant=variant, s=s, tag=tag: train_rl(mk_rl(
                 init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
                 seed=s, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
@@ -509,13 +509,18 @@ def claims_table(out: Path, n_boot: int = 1000, seed: int = 0, rows: set[str] | 
     return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
 
 
+def _seed_tag(variant: str, seed: int) -> str:
+    """Run and eval tag of AD-Memo's RL row ``variant`` trained with an extra seed (``--rl-seeds``)."""
+    return f"rl_ours_{variant}_s{seed}"
+
+
 def _seeds_extra(out: Path, seed_rows: dict[str, list[int]], seed: int) -> str:
     """tables.md section "RL over seeds": AD-Memo's RL rows over their seeds vs the SFT model and no memory."""
     from admemo.eval.seeds import seeds_section
     names = {"dacapo": "AD-Memo (Ours)", "grpo_traj": "GRPO (traj-level reward)"}
     groups, seeds_of = {}, {}
     for v, seeds in seed_rows.items():  # the first seed is the table's own row
-        groups[names[v]] = [out / "eval" / (f"rl_ours_{v}" if i == 0 else f"rl_ours_{v}_s{s}") for i, s in enumerate(seeds)]
+        groups[names[v]] = [out / "eval" / (f"rl_ours_{v}" if i == 0 else _seed_tag(v, s)) for i, s in enumerate(seeds)]
         seeds_of[names[v]] = seeds
     for n, t in (("AD-Memo (SFT only)", "sft_ours_ours"), ("No mem. (SFT+Da Capo)", "rl_none_dacapo")):
         groups[n], seeds_of[n] = [out / "eval" / t], [seed]

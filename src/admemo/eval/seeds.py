@@ -22,27 +22,29 @@ SEED_METRICS = ("avg_ade", "min_ade", "stop_sr", "go_sr", "mcq_acc")
 """Metrics of the seed tables."""
 
 
-def pooled_rows(groups: dict[str, list[Path]], metrics=SEED_METRICS) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """groups: row name -> the eval directories of its seeds (each with ``predictions.npz``).
+def seed_sums(groups: dict[str, list[Path]]) -> dict[str, list[dict]]:
+    """groups: row name -> the eval directories of its seeds (each with ``predictions.npz``) -> row -> per seed,
+    :func:`admemo.metrics.predictions.clip_metric_sums` of its predictions (each file read once)."""
+    return {n: [clip_metric_sums(load_predictions(Path(d) / "predictions.npz")) for d in dirs] for n, dirs in groups.items()}
 
-    Returns row -> metric -> per-clip (sums (C,), counts (C,)) summed over the seeds, every row over the
-    same C clips (the union of their clips; a clip missing from an evaluation adds (0, 0))."""
-    sums = {n: [clip_metric_sums(load_predictions(Path(d) / "predictions.npz")) for d in dirs] for n, dirs in groups.items()}
-    out: dict[str, dict] = {n: {} for n in groups}
+
+def pooled_rows(sums: dict[str, list[dict]], metrics=SEED_METRICS) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """sums: :func:`seed_sums`. Returns row -> metric -> per-clip (sums (C,), counts (C,)) summed over the seeds,
+    every row over the same C clips (the union of their clips; a clip missing from an evaluation adds (0, 0))."""
+    out: dict[str, dict] = {n: {} for n in sums}
     for m in metrics:
-        flat = [(n, i) for n in groups for i in range(len(sums[n])) if m in sums[n][i]]
+        flat = [(n, i) for n in sums for i in range(len(sums[n])) if m in sums[n][i]]
         for (n, _), (s, c) in zip(flat, align_clips(*(sums[n][i][m] for n, i in flat))):
             prev = out[n].get(m)
             out[n][m] = (s, c) if prev is None else (prev[0] + s, prev[1] + c)
     return out
 
 
-def per_seed_table(groups: dict[str, list[Path]], seeds: dict[str, list[int]], metrics=SEED_METRICS) -> str:
-    """Markdown: one line per (row, seed) with each metric of that seed's evaluation."""
+def per_seed_table(sums: dict[str, list[dict]], seeds: dict[str, list[int]], metrics=SEED_METRICS) -> str:
+    """Markdown: one line per (row, seed) with each metric of that seed's evaluation (sums: :func:`seed_sums`)."""
     lines = ["| row | seed | " + " | ".join(metrics) + " |", "|---|---|" + "---|" * len(metrics)]
-    for n, dirs in groups.items():
-        for s, d in zip(seeds[n], dirs):
-            cm = clip_metric_sums(load_predictions(Path(d) / "predictions.npz"))
+    for n, per in sums.items():
+        for s, cm in zip(seeds[n], per):
             lines.append(f"| {n} | {s} | " + " | ".join(fmt(ratio(*cm[m][1:]) if m in cm else float("nan"), m in RATE_KEYS)
                                                        for m in metrics) + " |")
     return "\n".join(lines)
@@ -50,7 +52,8 @@ def per_seed_table(groups: dict[str, list[Path]], seeds: dict[str, list[int]], m
 
 def seeds_section(groups: dict[str, list[Path]], seeds: dict[str, list[int]], pairs: list[tuple[str, str]],
                   n_boot: int = 1000, seed: int = 0, metrics=SEED_METRICS) -> str:
-    """The per-seed table and the seed-pooled paired comparisons ``a - b`` of ``pairs``."""
-    rows = pooled_rows(groups, metrics)
-    return (per_seed_table(groups, seeds, metrics) + "\n\nSeeds pooled per clip (their rollouts added), paired over "
-            "clips:\n\n" + difference_table(rows, pairs, list(metrics), n_boot, seed, RATE_KEYS))
+    """The per-seed table and the seed-pooled paired comparisons ``a - b`` of ``pairs`` (groups: row -> the eval
+    directories of its seeds)."""
+    sums = seed_sums(groups)
+    return (per_seed_table(sums, seeds, metrics) + "\n\nSeeds pooled per clip (their rollouts added), paired over "
+            "clips:\n\n" + difference_table(pooled_rows(sums, metrics), pairs, list(metrics), n_boot, seed, RATE_KEYS))

@@ -227,14 +227,17 @@ class MetricLogger:
             self._tb.close()
 
 
-def write_json(path: Path, obj) -> None:
+def _write_text_atomic(path: Path, text: str) -> None:
+    """Write to a temporary file first, then rename: a crash leaves the old file or none."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json(path: Path, obj) -> None:
+    _write_text_atomic(path, json.dumps(obj, indent=2))
 
 
 def write_jsonl(path: Path, rows) -> None:
-    """One JSON object per line, written to a temporary file first (a crash leaves the old file or none)."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    os.replace(tmp, path)
+    """One JSON object per line (atomic, like :func:`write_json`)."""
+    _write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))
