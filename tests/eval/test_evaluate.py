@@ -1,11 +1,13 @@
-"""eval: keyframes 'before the GT stop' under App. B.1's rule; MCQ of any width through `evaluate`."""
+"""eval: keyframes 'before the GT stop' under App. B.1's rule, the co-waiting keyframes; MCQ of any width through `evaluate`."""
 
 import dataclasses
 import json
 
 import numpy as np
+import pytest
 
-from admemo.eval.evaluate import EvalConfig, before_stop_mask, evaluate
+from admemo.eval.evaluate import WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, waiting_mask
+from admemo.metrics.predictions import load_predictions, metrics_from_predictions
 from admemo.geometry import METRICS, first_stop, speeds_from_waypoints
 from admemo.schema import MCQ, Keyframe, read_clips, write_clips
 from admemo.trajectory import future_xy
@@ -61,3 +63,63 @@ def test_evaluate_with_3_and_7_options(tiny_model_factory, tiny_data, tmp_path):
         assert r["reference"] == [kf.memory for kf in c.keyframes]
         assert len(r["rollouts"]) == 2 and all(len(ro) == len(c.keyframes) for ro in r["rollouts"])
         assert all(e is None or isinstance(e, str) for ro in r["rollouts"] for e in ro)
+
+
+def test_waiting_mask_is_the_metrics_waiting_eligibility():
+    # 5 m/s; stopped over samples 50..69 (the crossing stop, App. B.1); 5 m/s after
+    v = np.full(170, 5.0)
+    v[50:70] = 0.0
+    kf = [45, 48, 49, 50, 60, 66, 67, 68, 75]
+    clip = clip_with_speeds(v, kf)
+    # the run [50, 70) starts at t_49; at least 2 slow samples (0.2 s) must remain after t0: index <= 67
+    assert waiting_mask(clip).tolist() == [False, False, True, True, True, True, True, False, False]
+    assert not (waiting_mask(clip) & before_stop_mask(clip)).any()
+    for i in kf:  # the same keyframes as MetricsConfig(stop_phase="waiting")'s eligibility on the GT future
+        s = first_stop(speeds_from_waypoints(future_xy(clip, i))[None], WAITING_METRICS.stop_rule)
+        assert bool(s.found[0] and s.start[0] == 0) == bool(waiting_mask(clip)[kf.index(i)]), i
+    assert not waiting_mask(clip_with_speeds(np.full(170, 5.0), kf)).any()
+
+
+def test_evaluate_writes_the_waiting_keyframes(tiny_model_factory, tiny_data, tmp_path):
+    policy = tiny_model_factory()
+    policy.save_pretrained(tmp_path / "model")
+    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=2,
+                     horizon=8, max_new_tokens=6, bootstrap=20, max_clips=3)
+    r = evaluate(cfg, policy)
+    clips = list(read_clips(tiny_data / "test.parquet"))[:3]
+    want = np.concatenate([waiting_mask(c) for c in clips])
+    assert want.any(), "the tiny data should have co-waiting keyframes"
+    w = load_predictions(tmp_path / "e" / "predictions_waiting.npz")
+    allkf = load_predictions(tmp_path / "e" / "predictions_all_keyframes.npz")
+    np.testing.assert_array_equal(w["pred_xy"], allkf["pred_xy"][want])
+    np.testing.assert_array_equal(w["clip_index"], allkf["clip_index"][want])
+    got = r["waiting_keyframes"]
+    assert got["keyframes"] == int(want.sum())
+    direct, _ = metrics_from_predictions(w, WAITING_METRICS)
+    assert got["metrics"] == pytest.approx(direct, nan_ok=True)  # (random weights: rollouts may not decode)
+    assert "go_sr" in got["ci95"] and "avg_ade" in got["ci95"]
+
+
+def test_memory_from_other_swaps_only_the_memory_text(tiny_model_factory, tiny_data, tmp_path):
+    from admemo.errors import AdmemoError
+    from admemo.eval.memory_use import other_clip_memory
+    clips = list(read_clips(tiny_data / "test.parquet"))
+    n = len(clips)
+    assert n >= 2
+    swapped = other_clip_memory(clips)
+    for i, (c, s) in enumerate(zip(clips, swapped)):
+        donor = clips[(i + n // 2) % n].keyframes
+        assert [kf.memory for kf in s.keyframes] == [donor[min(j, len(donor) - 1)].memory for j in range(len(c.keyframes))]
+        assert [kf.index for kf in s.keyframes] == [kf.index for kf in c.keyframes] and s.mcq == c.mcq
+        np.testing.assert_array_equal(s.keyframes[0].future_xy_m, c.keyframes[0].future_xy_m)
+    with pytest.raises(AdmemoError, match="at least 2 clips"):
+        other_clip_memory(clips[:1])
+    policy = tiny_model_factory()
+    policy.save_pretrained(tmp_path / "model")
+    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=1,
+                     horizon=8, max_new_tokens=6, bootstrap=0, memory_from="other")
+    with pytest.raises(AdmemoError, match="needs --memory-mode reference"):
+        evaluate(cfg, policy)
+    evaluate(dataclasses.replace(cfg, memory_mode="reference"), policy)
+    lines = [json.loads(s) for s in (tmp_path / "e" / "written_memory.jsonl").read_text().splitlines()]
+    assert [r["reference"] for r in lines] == [[kf.memory for kf in c.keyframes] for c in clips]  # the clips' own

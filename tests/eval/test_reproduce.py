@@ -20,7 +20,7 @@ def test_reduced_reproduce(tmp_path):
               perception=dict(epochs=1.0, max_steps=2, batch_size=8),
               learnability=dict(steps=2, batch_size=2, eval_clips=2, max_new_tokens=8, n_boot=20),
               closed_loop=dict(max_clips=1, bootstrap=10, max_new_tokens=10),
-              portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8))
+              portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8), memory_use=True)
     out = tmp_path / "r"
     res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,)))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
@@ -30,12 +30,14 @@ def test_reduced_reproduce(tmp_path):
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" not in tables and "Decode" in tables
     assert "Not run in this preset" in tables and not (out / "rl_ours_capo").exists()
     for section in ("VQA learnability check", "Text-only pretraining", "Perception warm-up", "Closed loop", "Portability",
-                    "Claims: paired differences", "Memory itself", "RL over seeds"):
+                    "Claims: paired differences", "Memory itself", "RL over seeds", "Table 1b", "Memory-use check"):
         assert section in tables, section
     assert (out / "sft_ours" / "model" / "admemo_model.json").exists() and (out / "text" / "model").exists()
     seeds = tables[tables.index("## RL over seeds"):]
     assert (out / "eval" / "rl_ours_dacapo_s1" / "predictions.npz").exists() and not (out / "rl_ours_grpo_traj_s1").exists()
     assert "| AD-Memo (Ours) | 0 |" in seeds and "| AD-Memo (Ours) | 1 |" in seeds and "AD-Memo (Ours) − AD-Memo (SFT only)" in seeds
+    assert (out / "eval" / "sft_ours_reference_other" / "predictions_waiting.npz").exists()
+    assert json.loads((out / "results.json").read_text())["waiting_keyframes"]["keyframes"] > 0
     check = json.loads((out / "perception" / "perception_check.json").read_text())
     assert check["clips"] == 2 and 0 <= check["state_acc"] <= 1 and "frames_gain" in check
     history = json.loads((out / "sft_ours" / "model" / "admemo_model.json").read_text())["train_history"]

@@ -93,3 +93,19 @@ def test_ground_truth_stopped_to_horizon():
 def test_speed_from_origin_counts_first_step():
     # a prediction that starts stopped at t0 has a stop starting at 0 s: inside [-0.4, 1.7]
     assert metrics_of([np.r_[np.zeros(30), np.full(34, 5.0)]])["stop_sr"] == 1.0
+
+
+def test_waiting_phase_scores_the_departure_of_an_ego_at_rest():
+    from admemo.metrics import MetricsConfig
+    waiting = MetricsConfig(stop_phase="waiting")
+    gt = traj(np.r_[np.zeros(20), np.full(44, 5.0)])  # at rest at t0, departs at 2.0 s
+    on_time, late, early_go = (traj(np.r_[np.zeros(n), np.full(64 - n, 5.0)]) for n in (23, 30, 1))
+    r = compute_metrics(np.stack([on_time, late, early_go])[None], gt[None], config=waiting)
+    assert r["go_sr"] == pytest.approx(1 / 3)  # only 0.3 s late is within eps_late = 0.7 s; 0.1 s of rest is no stop
+    assert r["d_dur"] == pytest.approx((0.3 + 1.0 + 2.0) / 3)  # a prediction without a stop has duration 0
+    # the paper's keyframes ("ahead"): a stop that starts at t0 is not eligible
+    assert np.isnan(compute_metrics(on_time[None, None], gt[None])["go_sr"])
+    # and a keyframe before the stop is not eligible for "waiting"
+    assert np.isnan(compute_metrics(GT[None, None], GT[None], config=waiting)["go_sr"])
+    with pytest.raises(ValueError, match="stop_phase"):
+        MetricsConfig(stop_phase="during")

@@ -10,7 +10,9 @@ rollouts hold the CoT or nulls), so the memory a model wrote can be read and ana
 
 Both embedded worlds (:func:`world_of`): all-way stop — keyframes before the ground-truth stop (the
 ego's last stop in the clip, found with the App. B.1 rule that the metrics use: speed < 0.5 m/s for
->= 0.2 s; :func:`before_stop_mask`), Table 1's columns, the memory metrics of :mod:`admemo.eval.memory`;
+>= 0.2 s; :func:`before_stop_mask`), Table 1's columns, the memory metrics of :mod:`admemo.eval.memory`, and
+the same trajectory metrics on the *co-waiting keyframes* (:func:`waiting_mask`: the ego at rest at its line,
+before it departs; ``predictions_waiting.npz``, ``metrics.json["waiting_keyframes"]``; not in the paper);
 general driving — every keyframe (Sec. 4.3 reports all 145462 keyframes), Table 3's columns
 (min/Avg./ML ADE and FDE, corner distance, MCQ), ``--question hard`` for the paper's test questions
 (App. D.2: easy questions train, hard ones test), and the memory metrics reported as "n/a for this
@@ -34,7 +36,9 @@ from admemo.cli.configfile import save_config
 from admemo.defaults import MAX_NEW_TOKENS, ROLLOUTS, TEMPERATURE, TOP_P
 from admemo.errors import AdmemoError
 from admemo.eval.memory import memory_report, own_entries
+from admemo.eval.memory_use import other_clip_memory
 from admemo.geometry import METRICS, stop_runs, track_speeds
+from admemo.metrics.core import MetricsConfig
 from admemo.metrics.language import correct_mask
 from admemo.metrics.predictions import metrics_from_predictions, save_predictions
 from admemo.metrics.table import markdown_table
@@ -42,7 +46,7 @@ from admemo.models.card import record_eval
 from admemo.models.loading import load_policy
 from admemo.models.registry import check_frame_sizes
 from admemo.rollout.engine import run_rollouts
-from admemo.schema.clip import FUTURE_STEPS, Clip
+from admemo.schema.clip import DT_S, FUTURE_STEPS, Clip
 from admemo.schema.io import SkipReport, read_clips
 from admemo.training.common import write_json, write_jsonl
 from admemo.training.sft import spec_for
@@ -65,6 +69,9 @@ class EvalConfig:
     reference_kind: Literal["memory", "cot"] | None = None
     """With --memory-mode reference: curated memory (AD-Memo) or curated CoT (CoT-as-memory); default: "cot" for
     a model trained with CoT memory, else "memory"."""
+    memory_from: Literal["same", "other"] = "same"
+    """With --memory-mode reference: each clip's own curated text, or another test clip's (the memory-use check,
+    :mod:`admemo.eval.memory_use`: do the outputs depend on what memory says?)."""
     rollouts: int = ROLLOUTS
     """K: rollouts per clip, each with its own memory."""
     horizon: int | None = None
@@ -187,11 +194,42 @@ def before_stop_mask(clip: Clip) -> np.ndarray:
     is before it when ``index < s - 1`` (the metrics' "stop starts after t0": first stop sample >= 1).
     The last stop is the one at the crossing (earlier ones are queueing).
     """
-    runs = stop_runs(track_speeds(clip.ego.xyz_m[:, :2]), METRICS, valid=np.asarray(clip.ego.valid, bool))
-    if not runs:
+    run = _crossing_stop(clip)
+    if run is None:
         return np.zeros(len(clip.keyframes), bool)
-    start = runs[-1][0]
-    return np.array([kf.index < start - 1 for kf in clip.keyframes], bool)
+    return np.array([kf.index < run[0] - 1 for kf in clip.keyframes], bool)
+
+
+def waiting_mask(clip: Clip) -> np.ndarray:
+    """(n,) bool: keyframes at which the ego is at rest at the crossing and its ground-truth future starts with
+    that stop (admemo's *co-waiting keyframes*; not in the paper).
+
+    Same stop and sample convention as :func:`before_stop_mask`: the last stop run ``[s, e)`` (speed samples)
+    covers ``t0`` of keyframe ``i`` when ``i >= s - 1``, and the future's first stop starts at its first sample
+    when at least the rule's minimum duration of the run remains after ``t0`` (``e - (i + 1) >= min_samples``).
+    These are the keyframes where two vehicles may stand at their lines together and the current frame alone
+    may not reveal who arrived first (App. D.1's memory proxy): the ego's departure then depends on the order.
+    The metrics count them with ``MetricsConfig(stop_phase="waiting")`` (:data:`WAITING_METRICS`).
+    """
+    run = _crossing_stop(clip)
+    if run is None:
+        return np.zeros(len(clip.keyframes), bool)
+    s, e = run
+    need = METRICS.min_samples(DT_S)
+    return np.array([kf.index >= s - 1 and e - (kf.index + 1) >= need for kf in clip.keyframes], bool)
+
+
+def _crossing_stop(clip: Clip) -> tuple[int, int] | None:
+    """The ego's last stop run ``(start, end)`` (speed samples, end exclusive): the stop at the crossing."""
+    runs = stop_runs(track_speeds(clip.ego.xyz_m[:, :2]), METRICS, valid=np.asarray(clip.ego.valid, bool))
+    return runs[-1] if runs else None
+
+
+WAITING_METRICS = MetricsConfig(stop_phase="waiting")
+"""Metric thresholds of the co-waiting keyframes (:func:`waiting_mask`): App. B.1's, stop metrics at rest at t0."""
+WAITING_KEYS = ["min_ade", "avg_ade", "ml_ade", "go_sr", "d_dur"]
+"""The columns that mean something on co-waiting keyframes (Go SR: departs when the expert does; Delta_dur: error
+of the remaining wait)."""
 
 
 def evaluate(cfg: EvalConfig, policy=None) -> dict:
@@ -214,11 +252,17 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                           "evaluate each world's clips separately")
     world = worlds[0]
     clips, questions_missing = select_questions(clips, cfg.question)
+    truth = clips  # memory metrics and written_memory.jsonl compare with each clip's own curated memory
+    if cfg.memory_from == "other":
+        if cfg.memory_mode != "reference":
+            raise AdmemoError(f"--memory-from other swaps the curated memory between clips: it needs --memory-mode "
+                              f"reference, got {cfg.memory_mode!r}")
+        clips = other_clip_memory(clips)
     rule = cfg.keyframes if cfg.keyframes != "auto" else ("all" if world == "general" else "before_stop")
     _check_token_budget(policy, spec, clips, cfg.max_new_tokens)
     gen = torch.Generator().manual_seed(cfg.seed)
     K = cfg.rollouts
-    pred, gt, lp, valid, cidx, sel = [], [], [], [], [], []
+    pred, gt, lp, valid, cidx, sel, wait = [], [], [], [], [], [], []
     chosen, correct, n_opts, mcq_clip, ok = [], [], [], [], []
     own: list = []
     bar = tqdm(total=len(clips), desc=f"eval[{cfg.memory_mode}]", unit="clip")
@@ -239,6 +283,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
             pred.append(p), valid.append(v), lp.append(l)
             gt.append(np.stack([kf.future_xy_m for kf in clip.keyframes]))
             cidx.append(np.full(n, b0 + c)), sel.append(before_stop_mask(clip) if rule == "before_stop" else np.ones(n, bool))
+            wait.append(waiting_mask(clip) if world == "allway" else np.zeros(n, bool))
             if clip.mcq is not None:
                 ans = np.full(K, -1)
                 for r in res.records:
@@ -259,15 +304,15 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     arrays.update(mcq_chosen=np.array(chosen, np.int64).reshape(-1, K), mcq_correct=correct_mask(correct, n_opts),
                   mcq_clip_index=np.array(mcq_clip, np.int64), decode_ok=np.array(ok, bool))
     save_predictions(out / "predictions.npz", **arrays)
-    save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures
+    save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures and subsets
     write_jsonl(out / "written_memory.jsonl", [{"clip_id": c.clip_id, "reference": [kf.memory for kf in c.keyframes],
-                                                "rollouts": o} for c, o in zip(clips, own)])
+                                                "rollouts": o} for c, o in zip(truth, own)])
     res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.seed)
     # -- memory itself (issue 10 item 5, admemo.eval.memory): fidelity of the written memory, rule-based reader
     memory_error = None
     if world == "allway":
         try:
-            mem_m, mem_ci = memory_report(clips, own, spec, cfg.bootstrap, cfg.seed)
+            mem_m, mem_ci = memory_report(truth, own, spec, cfg.bootstrap, cfg.seed)
             res_m.update(mem_m), cis.update(mem_ci)
         except ValueError as e:  # reference memory outside the grammar (a dataset built before it): say so, keep the rest
             memory_error = str(e)
@@ -282,6 +327,12 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                "clips": len(clips), "memory_mode": cfg.memory_mode, "rollouts": K, "horizon": cfg.horizon}
     if rule == "before_stop":
         summary["keyframes_before_stop"] = int(m.sum())
+    w = np.concatenate(wait)
+    if w.any():  # all-way stop: the co-waiting keyframes (waiting_mask), their own predictions file and metrics
+        warr = {k: v[w] for k, v in allkf.items()}
+        save_predictions(out / "predictions_waiting.npz", **warr)
+        wm, wci = metrics_from_predictions(warr, WAITING_METRICS, n_boot=cfg.bootstrap, seed=cfg.seed)
+        summary["waiting_keyframes"] = {"metrics": wm, "ci95": wci, "keyframes": int(w.sum())}
     if world == "general":
         summary["memory_metrics"] = MEMORY_NA
     if memory_error:

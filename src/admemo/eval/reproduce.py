@@ -29,6 +29,8 @@ import torch
 from admemo.cli.configfile import save_config
 from admemo.data.allway import BuildConfig, build
 from admemo.defaults import WINDOW
+from admemo.eval import memory_use
+from admemo.eval.claims import claims_table, waiting_section
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.eval.memory import MEMORY_KEYS
 from admemo.metrics.table import markdown_table
@@ -73,6 +75,9 @@ class Preset:
     portability: dict | None = None
     """PortabilityConfig overrides of the Table 4 analogue (a text-only answerer with / without the memory that
     AD-Memo (Ours) writes; starts from the text-pretrained model when there is one); None: not run."""
+    memory_use: bool = False
+    """Run the memory-use check (:mod:`admemo.eval.memory_use`): AD-Memo's SFT model with another clip's curated
+    memory, paired with the "AD-Memo (SFT+ref. mem)" row (one more eval of the test split)."""
     rl_ablations: bool = True
     """Train and evaluate the Table 2 rows (Capo, Capo + const. scaling, trajectory-level GRPO). The quick preset
     leaves them out: at its 2 RL steps they cannot rank anything (issue 10) and they cost a quarter of its time."""
@@ -105,11 +110,12 @@ PRESETS = {
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
                        pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.5), perception=dict(epochs=10.0),
                        learnability=dict(steps=300, eval_clips=60),
-                       closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4)),
+                       closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4),
+                       memory_use=True),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
                    horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=WINDOW,
-                   learnability=dict(steps=300), closed_loop=dict(bootstrap=1000)),
+                   learnability=dict(steps=300), closed_loop=dict(bootstrap=1000), memory_use=True),
 }
 
 SFT_ROWS = (("No mem. (SFT only)", "none", "none", "memory"), ("CoT mem. (SFT only)", "cot", "cot", "memory"),
@@ -324,6 +330,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             skip_invalid=cfg.skip_invalid, **{**p.sft, **sft_init})))
     for name, trained, mode, ref_kind in SFT_ROWS:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
+    if p.memory_use:  # does the agent read its memory? the same model with another clip's memory
+        ev_stage(out / "sft_ours" / "model", "reference", "memory", memory_use.TAG, ["sft_ours"], memory_from="other")
     rl_runs = {}
     ablations = tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]) if p.rl_ablations else ()
     for name, mode, variant in RL_ROWS + ablations:
@@ -383,7 +391,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         table2 = "Not run in this preset (`rl_ablations` is off: 2 RL steps cannot rank the variants).\n\n" + table2
     memory = markdown_table({n: results[n] for n in MEMORY_ROWS if n in results}, list(MEMORY_KEYS),
                             {n: cis[n] for n in MEMORY_ROWS if n in cis})
-    claims = claims_table(out, seed=cfg.seed, rows=set(results))
+    claims = claims_table(out, ROW_TAGS, seed=cfg.seed, rows=set(results))
+    waiting, waiting_json = waiting_section(out, ROW_TAGS, t1_rows, seed=cfg.seed)  # C2 where memory can decide
     extra = ""
     if p.learnability is not None:
         lr = json.loads((out / "learnability" / "learnability.json").read_text())
@@ -395,6 +404,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         extra += f"## Text-only pretraining\n\n{_pretrain_line(pr)}\n\n"
     if p.perception is not None:
         extra += f"## Perception warm-up\n\n{_perception_line(json.loads((out / 'perception' / 'perception_check.json').read_text()))}\n\n"
+    if p.memory_use:
+        extra += memory_use.memory_use_section(out, ROW_TAGS, cfg.seed)
     if p.closed_loop is not None:
         extra += (out / "closed_loop" / "closed_loop.md").read_text() + "\n\n"
     if p.portability is not None:
@@ -407,14 +418,15 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     _figures(out, rl_runs, hz, p.horizons, data)
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
-          f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n"
+          f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n{waiting}"
           f"{extra}## Claims: paired differences on the same test clips\n\n{claims}\n\n"
           f"## Memory itself (fidelity of the written memory; rule-based reader on own / reference memory)\n\n"
           f"{memory}\n\n## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
     (out / "tables.md").write_text(md)
     write_json(out / "results.json", {"results": results, "ci95": cis, "stage_seconds": times, "horizon": hz,
-                                      "horizons": list(p.horizons), "wall_seconds": wall})
+                                      "horizons": list(p.horizons), "wall_seconds": wall,
+                                      **({"waiting_keyframes": waiting_json} if waiting_json else {})})
     print(md)
     return results
 
@@ -479,34 +491,7 @@ def _closed_loop(out: Path, data: Path, p: Preset, cfg: ReproduceConfig) -> None
         logging.getLogger(__name__).warning(f"example episode video skipped: {e}")
 
 
-CLAIMS = (  # (row a, row b, metrics): each claim compares two rows of Table 1 / 2 on the same test clips
-    ("AD-Memo (SFT+ref. mem)", "No mem. (SFT only)", ("mcq_acc",)),                    # C3
-    ("AD-Memo (SFT only)", "No mem. (SFT only)", ("mcq_acc", "avg_ade", "go_sr")),     # C1 (SFT), C2
-    ("AD-Memo (Ours)", "No mem. (SFT+Da Capo)", ("mcq_acc", "avg_ade", "go_sr")),      # C1 (RL), C2
-    ("AD-Memo (Ours)", "AD-Memo (SFT only)", ("avg_ade", "mcq_acc")),                  # does Da Capo help?
-    ("AD-Memo (Ours)", "GRPO (traj-level reward)", ("avg_ade", "mcq_acc")),            # Table 2
-    ("AD-Memo (Ours)", "Capo (no std)", ("avg_ade", "mcq_acc")),
-)
 MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)", "CoT mem. (SFT only)")
-
-
-def claims_table(out: Path, n_boot: int = 1000, seed: int = 0, rows: set[str] | None = None) -> str:
-    """The paired-bootstrap table of :data:`CLAIMS` from the rows' ``predictions.npz`` (issue 10 item 6); ``rows``:
-    the rows that were run (claims about other rows are left out), None = all."""
-    from admemo.metrics.bootstrap import align_clips, difference_table
-    from admemo.metrics.predictions import clip_metric_sums, load_predictions
-    from admemo.metrics.table import RATE_KEYS
-
-    claims = [c for c in CLAIMS if rows is None or (c[0] in rows and c[1] in rows)]
-    names = {n for a, b, _ in claims for n in (a, b)}
-    sums = {n: clip_metric_sums(load_predictions(out / "eval" / ROW_TAGS[n] / "predictions.npz")) for n in names}
-    table: dict[str, dict] = {n: {} for n in names}
-    for m in {m for _, _, ms in claims for m in ms}:
-        have = [n for n in names if m in sums[n]]
-        for n, pair in zip(have, align_clips(*(sums[n][m] for n in have))):
-            table[n][m] = pair
-    parts = [difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in claims]
-    return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
 
 
 def _seed_tag(variant: str, seed: int) -> str:

@@ -8,7 +8,8 @@ share one implementation. A metric with no eligible sample is NaN, never 0.
 Choices (docs/design.md): speeds by finite differences with the origin before waypoint 1
 (:func:`admemo.geometry.speeds_from_waypoints`); a stop is App. B.1's, ``geometry.METRICS``: a
 maximal run of speed < 0.5 m/s lasting >= 0.2 s (:mod:`admemo.geometry.stops`); stop metrics use
-keyframes whose ground-truth stop starts after t0; a predicted stop that lasts to the horizon has no
+keyframes whose ground-truth stop starts after t0 (``MetricsConfig.stop_phase="waiting"``: keyframes at which
+the ego is already at rest, admemo's co-waiting keyframes); a predicted stop that lasts to the horizon has no
 departure (Go SR fails when the ground truth departs). Corner distance uses a fixed ego box centred
 on the waypoint (corners from :mod:`admemo.geometry.boxes`). Most-likely ADE/FDE: the argmax of the
 response log-probability over the rollouts that decoded *and* have a finite log-probability; a
@@ -20,7 +21,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -43,6 +44,15 @@ class MetricsConfig:
     """Go SR window, late side (s): t_go_pred <= t_go_gt + eps_late."""
     box_lwh_m: tuple[float, float, float] = (4.8, 2.0, 1.7)
     """Ego box for the corner distance (length, width, height)."""
+    stop_phase: Literal["ahead", "waiting"] = "ahead"
+    """Which keyframes the stop metrics count. "ahead" (App. B.1): the ground-truth stop starts after t0 (the
+    keyframes before the stop). "waiting": the ego is already at rest at t0 (the ground-truth future's first stop
+    starts at its first sample): Go SR is then whether the prediction departs when the expert does, Delta_dur the
+    error of the remaining wait. Not in the paper: admemo's co-waiting keyframes (docs/metrics.md)."""
+
+    def __post_init__(self):
+        if self.stop_phase not in ("ahead", "waiting"):
+            raise ValueError(f"stop_phase must be 'ahead' or 'waiting', got {self.stop_phase!r}")
 
 
 @dataclass
@@ -149,7 +159,8 @@ def _stop_state(b: Batch):
         cfg = b.cfg
         ps = first_stop(speeds_from_waypoints(b.pred, b.dt).reshape(n * k, m), cfg.stop_rule, b.dt)
         gs = first_stop(speeds_from_waypoints(b.gt, b.dt), cfg.stop_rule, b.dt)
-        eligible = gs.found & (gs.start >= 1)  # ground-truth stop starts after t0
+        # ahead: the ground-truth stop starts after t0 (App. B.1); waiting: the ego is at rest at t0
+        eligible = gs.found & ((gs.start >= 1) if cfg.stop_phase == "ahead" else (gs.start == 0))
         pair = eligible[:, None] & b.valid
         return ps, gs, pair
     return b.get("stops", compute)
