@@ -161,12 +161,18 @@ class ReproduceConfig:
     trajectory-level GRPO; tables.md then gets "RL over seeds" (per-seed values, seed-pooled paired comparisons;
     :mod:`admemo.eval.seeds`). Each seed is one more RL run and eval per row (standard: about 7 min per run on 2 cores,
     two in parallel), so no preset turns it on."""
+    vqa_lams: tuple[float, ...] = ()
+    """lambda_VQA values of the App. ablation (besides the RL config's own, 0.5): AD-Memo's Da Capo row trained
+    again with each (same seed, SFT model and steps); tables.md then gets "lambda_VQA ablation" (one row per value,
+    paired differences against the default). One more RL run and eval per value, so no preset turns it on."""
 
     def __post_init__(self):
         from admemo.cli import checks
         from admemo.errors import AdmemoError
         from admemo.eval.reproduce_general import GeneralPreset
         checks.at_least(self, 1, "workers", "lanes")
+        if any(not lam >= 0 for lam in self.vqa_lams):
+            raise AdmemoError(f"--vqa-lams: lambda_VQA values must be >= 0, got {list(self.vqa_lams)}")
         unknown = sorted(set(self.overrides) - {f.name for f in dataclasses.fields(Preset)})
         if unknown:
             raise AdmemoError(f"--overrides: unknown preset fields {unknown} (known: {[f.name for f in dataclasses.fields(Preset)]})")
@@ -343,13 +349,24 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     seed_rows = {v: [cfg.seed, *[s for s in cfg.rl_seeds if s != cfg.seed]] for v in
                  (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
+    extra_runs: list[str] = []  # the optional RL runs (seeds, lambda_VQA): shared out between the lanes at the end
     for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
         for s in seeds[1:]:
             tag = _seed_tag(variant, s)
+            extra_runs.append(tag)
             stages[tag] = (["sft_ours"], lambda variant=variant, s=s, tag=tag: train_rl(mk_rl(
                 init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
                 seed=s, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
             ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
+    base_lam = mk_rl(init=out, **p.rl).lam
+    lams = [lam for lam in dict.fromkeys(cfg.vqa_lams) if lam != base_lam]
+    for lam in lams:  # the App. lambda_VQA ablation (issue 10 item 6)
+        tag = _lam_tag(lam)
+        extra_runs.append(tag)
+        stages[tag] = (["sft_ours"], lambda lam=lam, tag=tag: train_rl(mk_rl(
+            init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant="dacapo",
+            seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, **{**p.rl, "lam": lam})))
+        ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
     for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
         for T in p.horizons:
             ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
@@ -362,12 +379,17 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
     # two lanes of about equal work (measured stage times of the quick preset, 2026-12-16): the AD-Memo and
-    # no-memory chains, GRPO and portability in one; the learnability check, the CoT chain, Capo and the closed loop
-    lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo",
-                          "eval_rl_ours_dacapo", "sft_none", "eval_sft_none_none", "rl_none_dacapo", "eval_rl_none_dacapo",
+    # no-memory chains, the memory-use check, GRPO and portability in one; the learnability check, the CoT chain,
+    # Capo and the closed loop in the other; the optional extra RL runs alternate between them
+    lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
+                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "sft_none", "eval_sft_none_none", "rl_none_dacapo", "eval_rl_none_dacapo",
                           "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + [f"eval_horizon_ours_T{T}" for T in p.horizons]
               + ["portability"] if n in stages]
-    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop"] + (["closed_loop"] if "closed_loop" in stages else [])
+    extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
+    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in sum(extras, [])] + \
+        (["closed_loop"] if "closed_loop" in stages else [])
+    lane_a += sum(extras[0::2], [])
+    lane_b += sum(extras[1::2], [])
     order = lane_a + lane_b
     run_lanes(out, lane_a, lane_b, stages, cfg.lanes)
     for n in ["data"] + (["text"] if p.pretrain is not None else []) + (["perception"] if p.perception is not None else []) + order:
@@ -413,6 +435,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
                   + (out / "portability" / "portability.md").read_text() + "\n\n")
     if seed_rows:
         extra += _seeds_extra(out, seed_rows, cfg.seed)
+    if lams:
+        extra += _lams_extra(out, base_lam, lams, cfg.seed)
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
     _figures(out, rl_runs, hz, p.horizons, data)
@@ -497,6 +521,24 @@ MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)",
 def _seed_tag(variant: str, seed: int) -> str:
     """Run and eval tag of AD-Memo's RL row ``variant`` trained with an extra seed (``--rl-seeds``)."""
     return f"rl_ours_{variant}_s{seed}"
+
+
+def _lam_tag(lam: float) -> str:
+    """Run and eval tag of AD-Memo's Da Capo row trained with lambda_VQA = ``lam`` (``--vqa-lams``)."""
+    return f"rl_ours_dacapo_lam{lam:g}".replace(".", "p").replace("-", "m")
+
+
+def _lams_extra(out: Path, base_lam: float, lams: list[float], seed: int) -> str:
+    """tables.md section "lambda_VQA ablation" (App.): AD-Memo (Ours) per lambda_VQA, each vs the default."""
+    base = f"lambda_VQA = {base_lam:g} (AD-Memo (Ours))"
+    tags = {base: ROW_TAGS["AD-Memo (Ours)"], **{f"lambda_VQA = {lam:g}": _lam_tag(lam) for lam in lams}}
+    res, cis = {}, {}
+    for n, t in tags.items():
+        r = json.loads((out / "eval" / t / "metrics.json").read_text())
+        res[n], cis[n] = r["metrics"], r["ci95"]
+    claims = tuple((n, base, ("avg_ade", "stop_sr", "go_sr", "mcq_acc")) for n in tags if n != base)
+    return (f"## lambda_VQA ablation (App.; AD-Memo's Da Capo, same seed and SFT model)\n\n"
+            f"{markdown_table(res, TABLE1_KEYS, cis)}\n\n{claims_table(out, tags, claims, seed=seed)}\n\n")
 
 
 def _seeds_extra(out: Path, seed_rows: dict[str, list[int]], seed: int) -> str:
