@@ -123,3 +123,16 @@ def test_memory_from_other_swaps_only_the_memory_text(tiny_model_factory, tiny_d
     evaluate(dataclasses.replace(cfg, memory_mode="reference"), policy)
     lines = [json.loads(s) for s in (tmp_path / "e" / "written_memory.jsonl").read_text().splitlines()]
     assert [r["reference"] for r in lines] == [[kf.memory for kf in c.keyframes] for c in clips]  # the clips' own
+
+
+def test_ego_phases_follow_the_predictions_order(tiny_data):
+    from admemo.curation.memory import parse_memory_entry
+    from admemo.eval.claims import ego_phases
+    clips = list(read_clips(tiny_data / "test.parquet"))
+    got = ego_phases(clips)
+    assert len(got) == sum(int(before_stop_mask(c).sum()) for c in clips)
+    c0 = clips[0]
+    first = [kf for kf, keep in zip(c0.keyframes, before_stop_mask(c0)) if keep]
+    assert got[:len(first)] == [parse_memory_entry(kf.memory).get("ego", "") for kf in first]
+    from admemo.curation.memory import STATES
+    assert got and set(got) <= {"", *STATES}

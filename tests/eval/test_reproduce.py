@@ -30,7 +30,7 @@ def test_reduced_reproduce(tmp_path):
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" not in tables and "Decode" in tables
     assert "Not run in this preset" in tables and not (out / "rl_ours_capo").exists()
     for section in ("VQA learnability check", "Text-only pretraining", "Perception warm-up", "Closed loop", "Portability",
-                    "Claims: paired differences", "Memory itself", "RL over seeds", "Table 1b", "Memory-use check", "lambda_VQA ablation"):
+                    "Claims: paired differences", "Memory itself", "RL over seeds", "Table 1b", "Memory-use check", "lambda_VQA ablation", "Stops by the ego's phase"):
         assert section in tables, section
     assert (out / "sft_ours" / "model" / "admemo_model.json").exists() and (out / "text" / "model").exists()
     seeds = tables[tables.index("## RL over seeds"):]

@@ -93,3 +93,52 @@ def waiting_section(out: Path, row_tags: dict[str, str], rows: list[str], seed: 
           + markdown_table(res, WAITING_KEYS, cis) + "\n\n"
           + claims_table(out, row_tags, WAITING_CLAIMS, WAITING_FILE, WAITING_METRICS, n_boot, seed, set(res)) + "\n\n")
     return md, {"results": res, "ci95": cis, "keyframes": n_kf}
+
+
+PHASE_CLAIMS: tuple[Claim, ...] = (  # where the memory rows' stops differ (C2's bottleneck, issue 10)
+    ("AD-Memo (SFT only)", "No mem. (SFT only)", ("roll", "stop_sr")),
+    ("AD-Memo (SFT+ref. mem)", "No mem. (SFT only)", ("roll", "stop_sr")),
+    ("AD-Memo (Ours)", "No mem. (SFT+Da Capo)", ("roll", "stop_sr")),
+)
+
+
+def ego_phases(clips) -> list[str]:
+    """The ego's phase in the curated memory entry ("approaches", "almost arrives", ...; "" when the entry names no
+    ego) of every keyframe before the ground-truth stop, in the order of ``predictions.npz`` (clips in order, their
+    :func:`~admemo.eval.evaluate.before_stop_mask` keyframes)."""
+    from admemo.curation.memory import parse_memory_entry
+    from admemo.eval.evaluate import before_stop_mask
+    return [parse_memory_entry(kf.memory).get("ego", "") for c in clips
+            for kf, keep in zip(c.keyframes, before_stop_mask(c)) if keep]
+
+
+def phase_section(out: Path, row_tags: dict[str, str], clips, rows: set[str], seed: int = 0, n_boot: int = 1000) -> str:
+    """tables.md section: :data:`PHASE_CLAIMS` on the keyframes before the ground-truth stop, split by the ego's
+    phase in the curated entry (:func:`ego_phases`; ``clips``: the evaluated test clips, in order). Not in the paper:
+    it locates where rows trained with and without memory stop differently."""
+    import numpy as np
+    phases = np.array(ego_phases(clips))
+    claims = tuple(c for c in PHASE_CLAIMS if c[0] in rows and c[1] in rows)
+    if not claims:
+        return ""
+    preds = {n: load_predictions(out / "eval" / row_tags[n] / "predictions.npz") for c in claims for n in c[:2]}
+    for n, d in preds.items():
+        if len(d["gt_xy"]) != len(phases):
+            raise ValueError(f"{row_tags[n]}/predictions.npz has {len(d['gt_xy'])} keyframes, the test clips "
+                             f"{len(phases)} before the stop: not the same clips")
+    parts = []
+    for ph in dict.fromkeys(phases.tolist()):
+        keep = phases == ph
+        sums = {n: clip_metric_sums({k: v[keep] for k, v in d.items() if k in ("pred_xy", "gt_xy", "logp", "pred_valid",
+                                                                               "clip_index")}) for n, d in preds.items()}
+        table: dict[str, dict] = {n: {} for n in preds}
+        for m in ("roll", "stop_sr"):
+            for n, pair in zip(preds, align_clips(*(sums[n][m] for n in preds))):
+                table[n][m] = pair
+        t = "\n".join(line for a, b, ms in claims
+                      for line in difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS).splitlines()[2:])
+        parts.append(f"Ego phase \"{ph or '(none)'}\" ({int(keep.sum())} keyframes):\n\n"
+                     "| comparison | metric | difference | 95% CI (paired bootstrap over clips) | verdict |\n"
+                     f"|---|---|---|---|---|\n{t}")
+    return ("## Stops by the ego's phase (keyframes before the GT stop, split by the curated entry's ego phase; "
+            "not in the paper)\n\n" + "\n\n".join(parts) + "\n\n")

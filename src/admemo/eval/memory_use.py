@@ -45,14 +45,15 @@ def other_clip_memory(clips: list[Clip]) -> list[Clip]:
 
 def memory_use_section(out: Path, row_tags: dict[str, str], seed: int = 0, n_boot: int = 1000) -> str:
     """tables.md section "Memory-use check": :data:`ROW` minus the same model with another clip's memory, on the
-    paper's keyframes (Avg. ADE, Go SR, MCQ) and on the co-waiting keyframes (Avg. ADE, Go SR, Delta_dur)."""
+    paper's keyframes (Avg. ADE, Go SR, Stop SR, Roll, MCQ) and on the co-waiting keyframes (Avg. ADE, Go SR, Delta_dur)."""
     from admemo.eval.claims import WAITING_FILE, claims_table
     from admemo.eval.evaluate import WAITING_METRICS
     from admemo.metrics.bootstrap import align_clips, paired_bootstrap
     from admemo.metrics.predictions import clip_metric_sums, load_predictions
 
     tags = {**row_tags, SWAPPED: TAG}
-    before = claims_table(out, tags, ((ROW, SWAPPED, ("avg_ade", "go_sr", "mcq_acc")),), seed=seed, n_boot=n_boot)
+    before = claims_table(out, tags, ((ROW, SWAPPED, ("avg_ade", "go_sr", "stop_sr", "roll", "mcq_acc")),), seed=seed,
+                          n_boot=n_boot)
     waiting = claims_table(out, tags, ((ROW, SWAPPED, ("avg_ade", "go_sr", "d_dur")),), WAITING_FILE, WAITING_METRICS,
                            n_boot, seed) if (out / "eval" / TAG / WAITING_FILE).exists() else ""
     sums = {n: clip_metric_sums(load_predictions(out / "eval" / tags[n] / "predictions.npz")) for n in (ROW, SWAPPED)}

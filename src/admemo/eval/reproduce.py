@@ -30,7 +30,7 @@ from admemo.cli.configfile import save_config
 from admemo.data.allway import BuildConfig, build
 from admemo.defaults import WINDOW
 from admemo.eval import memory_use
-from admemo.eval.claims import claims_table, waiting_section
+from admemo.eval.claims import claims_table, phase_section, waiting_section
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.eval.memory import MEMORY_KEYS
 from admemo.metrics.table import markdown_table
@@ -415,6 +415,10 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
                             {n: cis[n] for n in MEMORY_ROWS if n in cis})
     claims = claims_table(out, ROW_TAGS, seed=cfg.seed, rows=set(results))
     waiting, waiting_json = waiting_section(out, ROW_TAGS, t1_rows, seed=cfg.seed)  # C2 where memory can decide
+    from admemo.schema.io import read_clips
+    test_clips = list(read_clips(data / "test.parquet", columns_without_frames=True,
+                                 on_invalid="skip" if cfg.skip_invalid else "raise"))
+    phases = phase_section(out, ROW_TAGS, test_clips, set(results), seed=cfg.seed)  # where the stops differ
     extra = ""
     if p.learnability is not None:
         lr = json.loads((out / "learnability" / "learnability.json").read_text())
@@ -443,7 +447,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
           f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n{waiting}"
-          f"{extra}## Claims: paired differences on the same test clips\n\n{claims}\n\n"
+          f"{extra}## Claims: paired differences on the same test clips\n\n{claims}\n\n{phases}"
           f"## Memory itself (fidelity of the written memory; rule-based reader on own / reference memory)\n\n"
           f"{memory}\n\n## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
