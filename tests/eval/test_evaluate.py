@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from admemo.eval.evaluate import WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, waiting_mask
-from admemo.metrics.predictions import load_predictions, metrics_from_predictions
 from admemo.geometry import METRICS, first_stop, speeds_from_waypoints
 from admemo.schema import MCQ, Keyframe, read_clips, write_clips
 from admemo.trajectory import future_xy
@@ -78,26 +77,6 @@ def test_waiting_mask_is_the_metrics_waiting_eligibility():
         s = first_stop(speeds_from_waypoints(future_xy(clip, i))[None], WAITING_METRICS.stop_rule)
         assert bool(s.found[0] and s.start[0] == 0) == bool(waiting_mask(clip)[kf.index(i)]), i
     assert not waiting_mask(clip_with_speeds(np.full(170, 5.0), kf)).any()
-
-
-def test_evaluate_writes_the_waiting_keyframes(tiny_model_factory, tiny_data, tmp_path):
-    policy = tiny_model_factory()
-    policy.save_pretrained(tmp_path / "model")
-    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=2,
-                     horizon=8, max_new_tokens=6, bootstrap=20, max_clips=3)
-    r = evaluate(cfg, policy)
-    clips = list(read_clips(tiny_data / "test.parquet"))[:3]
-    want = np.concatenate([waiting_mask(c) for c in clips])
-    assert want.any(), "the tiny data should have co-waiting keyframes"
-    w = load_predictions(tmp_path / "e" / "predictions_waiting.npz")
-    allkf = load_predictions(tmp_path / "e" / "predictions_all_keyframes.npz")
-    np.testing.assert_array_equal(w["pred_xy"], allkf["pred_xy"][want])
-    np.testing.assert_array_equal(w["clip_index"], allkf["clip_index"][want])
-    got = r["waiting_keyframes"]
-    assert got["keyframes"] == int(want.sum())
-    direct, _ = metrics_from_predictions(w, WAITING_METRICS)
-    assert got["metrics"] == pytest.approx(direct, nan_ok=True)  # (random weights: rollouts may not decode)
-    assert "go_sr" in got["ci95"] and "avg_ade" in got["ci95"]
 
 
 def test_memory_from_other_swaps_only_the_memory_text(tiny_model_factory, tiny_data, tmp_path):

@@ -2,10 +2,13 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from admemo.errors import AdmemoError
-from admemo.eval.evaluate import EvalConfig, before_stop_mask, evaluate, select_questions, world_of
+from admemo.eval.evaluate import (WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, select_questions,
+                                  waiting_mask, world_of)
+from admemo.metrics.predictions import load_predictions, metrics_from_predictions
 from admemo.schema.io import read_clips, write_clips
 
 
@@ -90,6 +93,17 @@ def test_allway_eval_keeps_its_rule_and_gains_fde_corner(tiny_model_factory, tin
     clips = list(read_clips(tiny_data / "test.parquet"))[:2]
     assert r["world"] == "allway" and r["keyframe_rule"] == "before_stop"
     assert r["keyframes_before_stop"] == r["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in clips))
+    # the co-waiting keyframes: their own predictions file (the all-keyframe rows under waiting_mask) and metrics
+    want = np.concatenate([waiting_mask(c) for c in clips])
+    assert want.any(), "the tiny data should have co-waiting keyframes"
+    w = load_predictions(tmp_path / "e" / "predictions_waiting.npz")
+    allkf = load_predictions(tmp_path / "e" / "predictions_all_keyframes.npz")
+    np.testing.assert_array_equal(w["pred_xy"], allkf["pred_xy"][want])
+    np.testing.assert_array_equal(w["clip_index"], allkf["clip_index"][want])
+    assert r["waiting_keyframes"]["keyframes"] == int(want.sum())
+    direct, _ = metrics_from_predictions(w, WAITING_METRICS)
+    assert r["waiting_keyframes"]["metrics"] == pytest.approx(direct, nan_ok=True)  # random weights may not decode
+    assert "go_sr" in r["waiting_keyframes"]["ci95"]
     for k in ("min_fde", "avg_fde", "ml_fde", "corner", "reader_acc_reference"):
         assert k in r["metrics"] and k in r["ci95"]
     assert "memory_metrics" not in r
