@@ -43,45 +43,61 @@ WAITING_CLAIMS: tuple[Claim, ...] = (  # C2 where memory can decide: the co-wait
 WAITING_FILE = "predictions_waiting.npz"
 
 
-def claims_table(out: Path, row_tags: dict[str, str], claims: tuple[Claim, ...] = CLAIMS,
-                 file: str = "predictions.npz", config: MetricsConfig | None = None, n_boot: int = 1000,
-                 seed: int = 0, rows: set[str] | None = None) -> str:
-    """Markdown table of ``claims`` from ``OUT/eval/<row_tags[row]>/<file>``; ``rows``: the rows that were run
-    (claims about other rows are left out), None = all; ``config``: the metric thresholds of that keyframe set."""
-    claims = tuple(c for c in claims if rows is None or (c[0] in rows and c[1] in rows))
-    if not claims:
-        return "No claim compares two rows that were run."
-    names = {n for a, b, _ in claims for n in (a, b)}
-    sums = {n: clip_metric_sums(load_predictions(out / "eval" / row_tags[n] / file), config) for n in names}
-    table: dict[str, dict] = {n: {} for n in names}
-    for m in {m for _, _, ms in claims for m in ms}:
-        have = [n for n in names if m in sums[n]]
+def aligned_rows(sums: dict[str, dict], metrics) -> dict[str, dict[str, tuple]]:
+    """row -> metric -> per-clip (sums, counts) over the clips of every row that has the metric
+    (``sums``: row -> :func:`~admemo.metrics.predictions.clip_metric_sums`), ready for the paired bootstrap."""
+    table: dict[str, dict] = {n: {} for n in sums}
+    for m in set(metrics):
+        have = [n for n in sums if m in sums[n]]
         for n, pair in zip(have, align_clips(*(sums[n][m] for n in have))):
             table[n][m] = pair
+    return table
+
+
+def claims_markdown(table: dict[str, dict], claims: tuple[Claim, ...], n_boot: int = 1000, seed: int = 0) -> str:
+    """One markdown table of every claim's paired differences (``table``: :func:`aligned_rows`)."""
     parts = [difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS) for a, b, ms in claims]
     return parts[0] + "".join("\n" + "\n".join(p.splitlines()[2:]) for p in parts[1:])
 
 
+def claims_table(out: Path, row_tags: dict[str, str], claims: tuple[Claim, ...] = CLAIMS,
+                 file: str = "predictions.npz", config: MetricsConfig | None = None, n_boot: int = 1000,
+                 seed: int = 0, rows: set[str] | None = None, preds: dict[str, dict] | None = None) -> str:
+    """Markdown table of ``claims`` from ``OUT/eval/<row_tags[row]>/<file>``; ``rows``: the rows that were run
+    (claims about other rows are left out), None = all; ``config``: the metric thresholds of that keyframe set;
+    ``preds``: rows whose predictions the caller has already loaded (row -> predictions dict)."""
+    claims = tuple(c for c in claims if rows is None or (c[0] in rows and c[1] in rows))
+    if not claims:
+        return "No claim compares two rows that were run."
+    preds = preds or {}
+    names = {n for a, b, _ in claims for n in (a, b)}
+    sums = {n: clip_metric_sums(preds[n] if n in preds else load_predictions(out / "eval" / row_tags[n] / file), config)
+            for n in names}
+    return claims_markdown(aligned_rows(sums, [m for _, _, ms in claims for m in ms]), claims, n_boot, seed)
+
+
 def waiting_rows(out: Path, row_tags: dict[str, str], rows: list[str], n_boot: int = 1000,
-                 seed: int = 0) -> tuple[dict[str, dict], dict[str, dict]]:
+                 seed: int = 0) -> tuple[dict[str, dict], dict[str, dict], dict[str, dict]]:
     """Each row's metrics and bootstrap 95% CIs over clips on the co-waiting keyframes (``predictions_waiting.npz``
-    of its eval directory); rows whose eval wrote none (an eval from before the file existed) are left out."""
-    res, cis = {}, {}
+    of its eval directory), and the predictions read; rows whose eval wrote none (an eval from before the file
+    existed) are left out."""
+    res, cis, preds = {}, {}, {}
     for n in rows:
         path = out / "eval" / row_tags[n] / WAITING_FILE
         if path.exists():
-            res[n], cis[n] = metrics_from_predictions(load_predictions(path), WAITING_METRICS, n_boot, seed)
-    return res, cis
+            preds[n] = load_predictions(path)
+            res[n], cis[n] = metrics_from_predictions(preds[n], WAITING_METRICS, n_boot, seed)
+    return res, cis, preds
 
 
 def waiting_section(out: Path, row_tags: dict[str, str], rows: list[str], seed: int = 0,
                     n_boot: int = 1000) -> tuple[str, dict]:
     """tables.md section "Table 1b": the Table 1 rows on the co-waiting keyframes and :data:`WAITING_CLAIMS`.
     Returns (markdown, {"results", "ci95", "keyframes"}) for results.json."""
-    res, cis = waiting_rows(out, row_tags, rows, n_boot, seed)
+    res, cis, preds = waiting_rows(out, row_tags, rows, n_boot, seed)
     if not res:
         return "", {}
-    n_kf = len(load_predictions(out / "eval" / row_tags[next(iter(res))] / WAITING_FILE)["gt_xy"])
+    n_kf = len(next(iter(preds.values()))["gt_xy"])
     md = ("## Table 1b (all-way stop, co-waiting keyframes: the ego at rest at its line, before it departs; not in "
           "the paper)\n\n"
           f"{n_kf} keyframes at which the ground-truth future starts at rest; Go SR: the prediction departs within "
@@ -91,7 +107,8 @@ def waiting_section(out: Path, row_tags: dict[str, str], rows: list[str], seed: 
           "difference here is a memory effect only where the memory-use check (same model, another clip's memory) "
           "shows one on these keyframes. 95% bootstrap CIs over clips.\n\n"
           + markdown_table(res, WAITING_KEYS, cis) + "\n\n"
-          + claims_table(out, row_tags, WAITING_CLAIMS, WAITING_FILE, WAITING_METRICS, n_boot, seed, set(res)) + "\n\n")
+          + claims_table(out, row_tags, WAITING_CLAIMS, WAITING_FILE, WAITING_METRICS, n_boot, seed, set(res), preds)
+          + "\n\n")
     return md, {"results": res, "ci95": cis, "keyframes": n_kf}
 
 
@@ -126,19 +143,13 @@ def phase_section(out: Path, row_tags: dict[str, str], clips, rows: set[str], se
         if len(d["gt_xy"]) != len(phases):
             raise ValueError(f"{row_tags[n]}/predictions.npz has {len(d['gt_xy'])} keyframes, the test clips "
                              f"{len(phases)} before the stop: not the same clips")
+    metrics = [m for _, _, ms in claims for m in ms]
     parts = []
     for ph in dict.fromkeys(phases.tolist()):
         keep = phases == ph
         sums = {n: clip_metric_sums({k: v[keep] for k, v in d.items() if k in ("pred_xy", "gt_xy", "logp", "pred_valid",
                                                                                "clip_index")}) for n, d in preds.items()}
-        table: dict[str, dict] = {n: {} for n in preds}
-        for m in ("roll", "stop_sr"):
-            for n, pair in zip(preds, align_clips(*(sums[n][m] for n in preds))):
-                table[n][m] = pair
-        t = "\n".join(line for a, b, ms in claims
-                      for line in difference_table(table, [(a, b)], list(ms), n_boot, seed, RATE_KEYS).splitlines()[2:])
         parts.append(f"Ego phase \"{ph or '(none)'}\" ({int(keep.sum())} keyframes):\n\n"
-                     "| comparison | metric | difference | 95% CI (paired bootstrap over clips) | verdict |\n"
-                     f"|---|---|---|---|---|\n{t}")
+                     + claims_markdown(aligned_rows(sums, metrics), claims, n_boot, seed))
     return ("## Stops by the ego's phase (keyframes before the GT stop, split by the curated entry's ego phase; "
             "not in the paper)\n\n" + "\n\n".join(parts) + "\n\n")

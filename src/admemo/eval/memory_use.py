@@ -46,20 +46,21 @@ def other_clip_memory(clips: list[Clip]) -> list[Clip]:
 def memory_use_section(out: Path, row_tags: dict[str, str], seed: int = 0, n_boot: int = 1000) -> str:
     """tables.md section "Memory-use check": :data:`ROW` minus the same model with another clip's memory, on the
     paper's keyframes (Avg. ADE, Go SR, Stop SR, Roll, MCQ) and on the co-waiting keyframes (Avg. ADE, Go SR, Delta_dur)."""
-    from admemo.eval.claims import WAITING_FILE, claims_table
+    from admemo.eval.claims import WAITING_FILE, aligned_rows, claims_markdown, claims_table
     from admemo.eval.evaluate import WAITING_METRICS
-    from admemo.metrics.bootstrap import align_clips, paired_bootstrap
+    from admemo.metrics.bootstrap import paired_bootstrap
     from admemo.metrics.predictions import clip_metric_sums, load_predictions
 
     tags = {**row_tags, SWAPPED: TAG}
-    before = claims_table(out, tags, ((ROW, SWAPPED, ("avg_ade", "go_sr", "stop_sr", "roll", "mcq_acc")),), seed=seed,
-                          n_boot=n_boot)
+    claim = (ROW, SWAPPED, ("avg_ade", "go_sr", "stop_sr", "roll", "mcq_acc"))
+    table = aligned_rows({n: clip_metric_sums(load_predictions(out / "eval" / tags[n] / "predictions.npz"))
+                          for n in (ROW, SWAPPED)}, claim[2])
+    before = claims_markdown(table, (claim,), n_boot, seed)
     waiting = claims_table(out, tags, ((ROW, SWAPPED, ("avg_ade", "go_sr", "d_dur")),), WAITING_FILE, WAITING_METRICS,
                            n_boot, seed) if (out / "eval" / TAG / WAITING_FILE).exists() else ""
-    sums = {n: clip_metric_sums(load_predictions(out / "eval" / tags[n] / "predictions.npz")) for n in (ROW, SWAPPED)}
     reads = {}
     for m, better in (("mcq_acc", 1), ("avg_ade", -1), ("go_sr", 1)):
-        d = paired_bootstrap(*align_clips(sums[ROW][m], sums[SWAPPED][m]), n_boot, seed)
+        d = paired_bootstrap(table[ROW][m], table[SWAPPED][m], n_boot, seed)
         reads[m] = d.significant and better * d.diff > 0
     verdict = ("**the driving reads memory**: with its clip's memory the model drives better on the paper's keyframes"
                if reads["avg_ade"] or reads["go_sr"] else

@@ -350,23 +350,22 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     seed_rows = {v: [cfg.seed, *[s for s in cfg.rl_seeds if s != cfg.seed]] for v in
                  (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
     extra_runs: list[str] = []  # the optional RL runs (seeds, lambda_VQA): shared out between the lanes at the end
+
+    def extra_ours_rl(tag: str, variant: str, seed: int, **rl_kw) -> None:
+        """One more RL run of AD-Memo from its SFT model (``rl_kw`` over the preset's RL fields), and its eval."""
+        extra_runs.append(tag)
+        stages[tag] = (["sft_ours"], lambda: train_rl(mk_rl(
+            init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
+            seed=seed, window=p.window, skip_invalid=cfg.skip_invalid, **{**p.rl, **rl_kw})))
+        ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
+
     for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
         for s in seeds[1:]:
-            tag = _seed_tag(variant, s)
-            extra_runs.append(tag)
-            stages[tag] = (["sft_ours"], lambda variant=variant, s=s, tag=tag: train_rl(mk_rl(
-                init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
-                seed=s, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
-            ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
+            extra_ours_rl(_seed_tag(variant, s), variant, s)
     base_lam = mk_rl(init=out, **p.rl).lam
     lams = [lam for lam in dict.fromkeys(cfg.vqa_lams) if lam != base_lam]
     for lam in lams:  # the App. lambda_VQA ablation (issue 10 item 6)
-        tag = _lam_tag(lam)
-        extra_runs.append(tag)
-        stages[tag] = (["sft_ours"], lambda lam=lam, tag=tag: train_rl(mk_rl(
-            init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant="dacapo",
-            seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, **{**p.rl, "lam": lam})))
-        ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
+        extra_ours_rl(_lam_tag(lam), "dacapo", cfg.seed, lam=lam)
     for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
         for T in p.horizons:
             ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
@@ -386,7 +385,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
                           "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + [f"eval_horizon_ours_T{T}" for T in p.horizons]
               + ["portability"] if n in stages]
     extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
-    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in sum(extras, [])] + \
+    extra_names = {n for pair in extras for n in pair}
+    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in extra_names] + \
         (["closed_loop"] if "closed_loop" in stages else [])
     lane_a += sum(extras[0::2], [])
     lane_b += sum(extras[1::2], [])
