@@ -22,7 +22,7 @@ def test_reduced_reproduce(tmp_path):
               closed_loop=dict(max_clips=1, bootstrap=10, max_new_tokens=10),
               portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8), memory_use=True)
     out = tmp_path / "r"
-    res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5)))
+    res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2)))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
         assert (out / f).exists(), f
     assert len(res) == 8  # 5 SFT rows, 3 RL rows; the quick preset leaves the Table 2 ablations out
@@ -30,24 +30,31 @@ def test_reduced_reproduce(tmp_path):
     assert "AD-Memo (Ours)" in tables and "GRPO (traj-level reward)" not in tables and "Decode" in tables
     assert "Not run in this preset" in tables and not (out / "rl_ours_capo").exists()
     for section in ("VQA learnability check", "Text-only pretraining", "Perception warm-up", "Closed loop", "Portability",
-                    "Claims: paired differences", "Memory itself", "RL over seeds", "Table 1b", "Memory-use check", "lambda_VQA ablation", "Stops by the ego's phase"):
+                    "Claims: paired differences", "Memory itself", "RL over seeds", "Table 1b", "Memory-use check", "lambda_VQA ablation", "Stops by the ego's phase",
+                    "SFT over seeds"):
         assert section in tables, section
     assert (out / "sft_ours" / "model" / "admemo_model.json").exists() and (out / "text" / "model").exists()
     seeds = tables[tables.index("## RL over seeds"):]
     assert (out / "eval" / "rl_ours_dacapo_s1" / "predictions.npz").exists() and not (out / "rl_ours_grpo_traj_s1").exists()
     assert "| AD-Memo (Ours) | 0 |" in seeds and "| AD-Memo (Ours) | 1 |" in seeds and "AD-Memo (Ours) − AD-Memo (SFT only)" in seeds
     assert (out / "eval" / "sft_ours_reference_other" / "predictions_waiting.npz").exists()
+    sft_seeds = tables[tables.index("## SFT over seeds"):]
+    assert "| AD-Memo (SFT only) | 2 |" in sft_seeds and "| No mem. (SFT only) | 0 |" in sft_seeds
+    assert "AD-Memo (SFT only) − No mem. (SFT only)" in sft_seeds and not (out / "sft_ours_seed0").exists()
+    assert json.loads((out / "sft_none_seed2" / "sft_config.json").read_text())["config"]["seed"] == 2
     lam = tables[tables.index("## lambda_VQA ablation"):]
     assert "| lambda_VQA = 1 |" in lam and "lambda_VQA = 1 − lambda_VQA = 0.5 (AD-Memo (Ours))" in lam
     assert json.loads((out / "rl_ours_dacapo_lam1" / "rl_config.json").read_text())["config"]["lam"] == 1.0
     assert not (out / "rl_ours_dacapo_lam0p5").exists()  # the default is the table's own row
-    assert json.loads((out / "results.json").read_text())["waiting_keyframes"]["keyframes"] > 0
+    results_json = json.loads((out / "results.json").read_text())
+    assert results_json["waiting_keyframes"]["keyframes"] > 0
+    assert results_json["environment"]["packages"]["admemo"] and results_json["environment"]["python"]
     check = json.loads((out / "perception" / "perception_check.json").read_text())
     assert check["clips"] == 2 and 0 <= check["state_acc"] <= 1 and "frames_gain" in check
     history = json.loads((out / "sft_ours" / "model" / "admemo_model.json").read_text())["train_history"]
     assert [h["stage"] for h in history] == ["text", "perception", "sft"]  # every SFT row starts from the warm-up
     # resume: every stage is skipped and the results are the same
-    again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5)))
+    again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2)))
     assert json.dumps(again, sort_keys=True) == json.dumps(res, sort_keys=True)
     # `admemo eval` on a checkpoint of the run reproduces its numbers
     first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]

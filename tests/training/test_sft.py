@@ -77,3 +77,50 @@ def test_sft_with_rehearsal_resumes_exactly(tiny_data, tmp_path):
         assert a == pytest.approx(b, rel=1e-6, abs=1e-7), s
     with open(tmp_path / "a" / "metrics.csv") as f:
         assert all(r["nll_text_vqa"] not in ("", "nan") for r in csv.DictReader(f))
+
+
+def test_memory_dropout_empties_driving_prompts_only(tiny_data):
+    from admemo.agent.prompts import ClipFrames, driving_prompt
+    from admemo.agent.spec import AgentSpec
+    from admemo.schema.io import read_clips
+    from admemo.training.samples import clip_samples
+    from admemo.training.sft import dropped_memory
+    clip = next(iter(read_clips(tiny_data / "sft.parquet")))
+    spec = AgentSpec.for_bins(128, 8, 5, "ours", 20)
+    fr = ClipFrames(clip)
+    batch = clip_samples(spec, clip, 0.0, 10.0, fr)
+    out = dropped_memory(spec, SFTConfig.tiny_preset(data=tiny_data, memory_dropout=1.0), 3, batch, [clip] * len(batch),
+                         [fr] * len(batch))
+    assert [(s.target, s.weight, s.kind) for s in out] == [(s.target, s.weight, s.kind) for s in batch]
+    for a, b in zip(batch, out):
+        if a.kind == "driving" and a.k > 0:  # the prompt without memory, the same frames
+            assert b.prompt.text == driving_prompt(spec, clip, fr, a.k, []).text != a.prompt.text
+            assert b.prompt.image_key == a.prompt.image_key
+        else:
+            assert b.prompt.text == a.prompt.text
+    half = SFTConfig.tiny_preset(data=tiny_data, memory_dropout=0.5)
+    x, y = (dropped_memory(spec, half, 3, batch, [clip] * len(batch), [fr] * len(batch)) for _ in range(2))
+    assert [s.prompt.text for s in x] == [s.prompt.text for s in y]  # a function of (seed, step)
+    assert 0 < sum(a.prompt.text != b.prompt.text for a, b in zip(batch, x)) < sum(s.kind == "driving" and s.k > 0 for s in batch)
+
+
+def test_token_weights_weigh_the_trajectory_block_of_driving_samples():
+    from admemo.training.samples import SFTSample
+    from admemo.training.sft import token_weights
+    S, E = 7, 8  # trajectory markers
+    samples = [SFTSample(None, "", 1.0, "driving"), SFTSample(None, "", 10.0, "vqa")]
+    targets = [[1, 2, S, 3, 4, E], [S, 5, E]]  # right-aligned in a width of 7 (score's layout)
+    w = token_weights(samples, targets, (S, E), 2.5, 7, "cpu")
+    assert w.tolist() == [[1, 1, 1, 2.5, 2.5, 2.5, 2.5], [1, 1, 1, 1, 1, 1, 1]]  # markers count as trajectory
+    assert token_weights(samples, targets, (S, E), 1.0, 7, "cpu") is None
+
+
+@pytest.mark.slow
+def test_traj_weight_changes_the_update_and_resumes_exactly(tiny_data, tmp_path):
+    train_sft(_cfg(tiny_data, tmp_path / "a", max_steps=3))
+    train_sft(_cfg(tiny_data, tmp_path / "w", max_steps=3, traj_weight=3.0))
+    assert _losses(tmp_path / "a")[0][1] < _losses(tmp_path / "w")[0][1]  # same model and batch, trajectory weighed more
+    train_sft(_cfg(tiny_data, tmp_path / "r", max_steps=3, traj_weight=3.0, stop_after=1))
+    train_sft(_cfg(tiny_data, tmp_path / "r", max_steps=3, traj_weight=3.0, resume=True))
+    for (s, a), (_, b) in zip(_losses(tmp_path / "w"), _losses(tmp_path / "r")):
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-7), s

@@ -37,6 +37,7 @@ from admemo.defaults import MAX_NEW_TOKENS, ROLLOUTS, TEMPERATURE, TOP_P
 from admemo.errors import AdmemoError
 from admemo.eval.memory import memory_report, own_entries
 from admemo.eval.memory_use import other_clip_memory
+from admemo.eval.teacher_forced import trajectory_nll
 from admemo.geometry import METRICS, stop_runs, track_speeds
 from admemo.metrics.core import MetricsConfig
 from admemo.metrics.language import correct_mask
@@ -48,7 +49,7 @@ from admemo.models.registry import check_frame_sizes
 from admemo.rollout.engine import run_rollouts
 from admemo.schema.clip import DT_S, FUTURE_STEPS, Clip
 from admemo.schema.io import SkipReport, read_clips
-from admemo.training.common import write_json, write_jsonl
+from admemo.training.common import environment, write_json, write_jsonl
 from admemo.training.sft import spec_for
 
 log = logging.getLogger(__name__)
@@ -103,6 +104,10 @@ class EvalConfig:
     """Which curated question each clip is asked (general driving, ``meta["questions"]``): as_built = the
     clip's ``mcq``; easy / hard / a kind = :func:`admemo.curation.graph.select_question` (a clip without
     one is still driven but asks no question; counted in metrics.json ``questions_missing``)."""
+    teacher_forced: bool = False
+    """Also score the curated driving responses under teacher forcing (:mod:`admemo.eval.teacher_forced`): the
+    expert trajectory's NLL per token, per keyframe (``traj_nll_tf`` in the predictions files and metrics). One
+    more forward pass per keyframe; says whether the trajectory is learned, apart from sampling and own memory."""
 
     def __post_init__(self):
         from admemo.cli import checks
@@ -298,6 +303,8 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     bar.close()
     allkf = {"pred_xy": np.concatenate(pred), "gt_xy": np.concatenate(gt), "logp": np.concatenate(lp),
              "pred_valid": np.concatenate(valid), "clip_index": np.concatenate(cidx)}
+    if cfg.teacher_forced:
+        allkf["traj_nll_tf"] = np.concatenate(trajectory_nll(policy, spec, clips))
     m = np.concatenate(sel)
     arrays = {k: v[m] for k, v in allkf.items()}
     # MCQ: (C, K) chosen indices and a (C, O) bool mask, O = the most options of any question (padding is False)
@@ -337,7 +344,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
         summary["memory_metrics"] = MEMORY_NA
     if memory_error:
         summary["memory_metrics_error"] = memory_error
-    write_json(out / "metrics.json", summary)
+    write_json(out / "metrics.json", {**summary, "environment": environment()})  # what the numbers depend on
     print(table)
     if report.count:
         log.warning("eval: %s", report.summary())

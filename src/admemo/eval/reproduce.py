@@ -34,7 +34,7 @@ from admemo.eval.claims import claims_table, phase_section, waiting_section
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.eval.memory import MEMORY_KEYS
 from admemo.metrics.table import markdown_table
-from admemo.training.common import write_json
+from admemo.training.common import environment, write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
 
@@ -161,6 +161,12 @@ class ReproduceConfig:
     trajectory-level GRPO; tables.md then gets "RL over seeds" (per-seed values, seed-pooled paired comparisons;
     :mod:`admemo.eval.seeds`). Each seed is one more RL run and eval per row (standard: about 7 min per run on 2 cores,
     two in parallel), so no preset turns it on."""
+    sft_seeds: tuple[int, ...] = ()
+    """Extra SFT seeds (besides ``seed``) for the No mem. (SFT only) and AD-Memo (SFT only) rows: each seed is one more
+    SFT run per row from the same initial model (batch order and sampling change) and its eval; tables.md then gets
+    "SFT over seeds" (per-seed values, seed-pooled paired comparison). The paired clip bootstrap of one training run
+    per row does not cover training-seed variance, which at this scale is as large as the row differences
+    (measured, docs/design.md 8e). About 16 min per seed on 2 cores (standard), so no preset turns it on."""
     vqa_lams: tuple[float, ...] = ()
     """lambda_VQA values of the App. ablation (besides the RL config's own, 0.5): AD-Memo's Da Capo row trained
     again with each (same seed, SFT model and steps); tables.md then gets "lambda_VQA ablation" (one row per value,
@@ -362,6 +368,15 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
         for s in seeds[1:]:
             extra_ours_rl(_seed_tag(variant, s), variant, s)
+    sft_seeds = [sd for sd in dict.fromkeys(cfg.sft_seeds) if sd != cfg.seed]
+    for sd in sft_seeds:  # the C1 / C2 pair of rows over training seeds
+        for mode in ("none", "ours"):
+            tag = _sft_seed_tag(mode, sd)
+            extra_runs.append(tag)
+            stages[tag] = ([], lambda mode=mode, sd=sd, tag=tag: train_sft(mk_sft(
+                data=data, out=out / tag, memory_mode=mode, seed=sd, window=p.window, skip_invalid=cfg.skip_invalid,
+                **{**p.sft, **sft_init})))
+            ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     base_lam = mk_rl(init=out, **p.rl).lam
     lams = [lam for lam in dict.fromkeys(cfg.vqa_lams) if lam != base_lam]
     for lam in lams:  # the App. lambda_VQA ablation (issue 10 item 6)
@@ -441,6 +456,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         extra += _seeds_extra(out, seed_rows, cfg.seed)
     if lams:
         extra += _lams_extra(out, base_lam, lams, cfg.seed)
+    if sft_seeds:
+        extra += _sft_seeds_extra(out, [cfg.seed, *sft_seeds], cfg.seed)
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
     _figures(out, rl_runs, hz, p.horizons, data)
@@ -453,7 +470,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
     (out / "tables.md").write_text(md)
     write_json(out / "results.json", {"results": results, "ci95": cis, "stage_seconds": times, "horizon": hz,
-                                      "horizons": list(p.horizons), "wall_seconds": wall,
+                                      "horizons": list(p.horizons), "wall_seconds": wall, "environment": environment(),
                                       **({"waiting_keyframes": waiting_json} if waiting_json else {})})
     print(md)
     return results
@@ -525,6 +542,22 @@ MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)",
 def _seed_tag(variant: str, seed: int) -> str:
     """Run and eval tag of AD-Memo's RL row ``variant`` trained with an extra seed (``--rl-seeds``)."""
     return f"rl_ours_{variant}_s{seed}"
+
+
+def _sft_seed_tag(mode: str, seed: int) -> str:
+    """Run / eval tag of an extra SFT seed of a memory mode's row (ReproduceConfig.sft_seeds)."""
+    return f"sft_{mode}_seed{seed}"
+
+
+def _sft_seeds_extra(out: Path, seeds: list[int], seed: int) -> str:
+    """tables.md section "SFT over seeds": AD-Memo (SFT only) vs No mem. (SFT only), each over its SFT seeds (the
+    first is the table's own row)."""
+    from admemo.eval.seeds import seeds_section
+    groups = {n: [out / "eval" / (f"sft_{m}_{m}" if i == 0 else _sft_seed_tag(m, sd)) for i, sd in enumerate(seeds)]
+              for n, m in (("No mem. (SFT only)", "none"), ("AD-Memo (SFT only)", "ours"))}
+    return ("## SFT over seeds (No mem. and AD-Memo after SFT, one SFT run per seed from the same initial model)\n\n"
+            + seeds_section(groups, {n: seeds for n in groups}, [("AD-Memo (SFT only)", "No mem. (SFT only)")], seed=seed,
+                            metrics=("avg_ade", "stop_sr", "go_sr", "roll", "mcq_acc")) + "\n\n")
 
 
 def _lam_tag(lam: float) -> str:

@@ -1,11 +1,15 @@
-"""RL rows over several seeds (issue 10 item 6): per-seed values and seed-pooled paired comparisons.
+"""Rows over several training seeds (issue 10 item 6): per-seed values and seed-pooled paired comparisons.
 
-A row trained with several RL seeds is evaluated once per seed on the same test clips. For the
+Used for the RL rows (``ReproduceConfig.rl_seeds``) and the SFT rows of C1 / C2 (``sft_seeds``). A row trained
+with several seeds is evaluated once per seed on the same test clips. For the
 comparison the seeds are pooled per clip: each metric's per-clip (sum, count) pairs are added over
 the seeds, as if the seeds' rollouts were more rollouts of one row, and rows are compared with the
-paired clip bootstrap (:func:`admemo.metrics.bootstrap.difference_table`), so the interval covers the
-clips and, through the pooled rollouts, the seeds. A row with one seed (e.g. the SFT model) is just
-its one evaluation. The per-seed table shows the spread that pooling hides.
+paired clip bootstrap (:func:`admemo.metrics.bootstrap.difference_table`). The interval resamples clips only:
+the seeds enter as more rollouts, so a difference that holds for the mean over these seeds is shown, but
+the spread between seeds is not in the interval (with 2-3 seeds it cannot be estimated; measured on the
+standard data, one SFT seed to the next moved Avg. ADE by up to 0.29 m with the same config, docs/design.md
+8e). A row with one seed (e.g. the SFT model) is just its one evaluation. The per-seed table shows the
+spread that pooling hides: read a direction only where every seed of one row is on the same side.
 """
 
 from __future__ import annotations

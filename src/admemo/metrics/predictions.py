@@ -11,6 +11,8 @@ Arrays (see ``docs/format.md``)::
     mcq_correct  (C, O)       bool    correct options per clip (optional; integer indices are refused)
     mcq_clip_index (C,)       int     clip of each MCQ row (optional)
     decode_ok    (D,)         bool    every decoded part of every output (optional)
+    traj_nll_tf  (N,)         float   teacher-forced NLL per trajectory token, nats (optional;
+                                      ``admemo eval --teacher-forced``, :mod:`admemo.eval.teacher_forced`)
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from admemo.metrics.core import MetricsConfig, aggregate, per_keyframe_metrics
 from admemo.metrics.language import decode_success_rate, mcq_accuracy, mcq_correct
 
 REQUIRED = ("pred_xy", "gt_xy")
-OPTIONAL = ("logp", "pred_valid", "clip_index", "mcq_chosen", "mcq_correct", "mcq_clip_index", "decode_ok")
+OPTIONAL = ("logp", "pred_valid", "clip_index", "mcq_chosen", "mcq_correct", "mcq_clip_index", "decode_ok",
+            "traj_nll_tf")
 """Every key a predictions file may hold; any other key is refused (a misspelt key would be ignored)."""
 
 
@@ -98,6 +101,10 @@ def validate_predictions(d: dict, where: str = "predictions") -> dict[str, np.nd
             raise err("logp", "has +inf (a log-probability is <= 0)")
     if "clip_index" in a and (want("clip_index", 1, "int", (n,)) < 0).any():
         raise err("clip_index", "has negative clip indices")
+    if "traj_nll_tf" in a:
+        tf = want("traj_nll_tf", 1, "float", (n,))
+        if not (np.isfinite(tf) & (tf >= 0)).all():
+            raise err(f"traj_nll_tf[{int(np.argwhere(~(np.isfinite(tf) & (tf >= 0)))[0][0])}]", "is not a finite NLL >= 0")
     if ("mcq_chosen" in a) != ("mcq_correct" in a):
         raise err("mcq_chosen" if "mcq_correct" in a else "mcq_correct", "is missing: mcq_chosen and mcq_correct go together")
     if "mcq_correct" in a:
@@ -166,6 +173,8 @@ def metrics_from_predictions(d: dict[str, np.ndarray], config: MetricsConfig | N
         res["mcq_acc"] = mcq_accuracy(d["mcq_chosen"], d["mcq_correct"])
     if "decode_ok" in d:
         res["decode_rate"] = decode_success_rate(d["decode_ok"])
+    if "traj_nll_tf" in d and len(d["traj_nll_tf"]):
+        res["traj_nll_tf"] = float(np.mean(d["traj_nll_tf"]))
     cis: dict[str, tuple[float, float]] = {}
     if n_boot > 0:
         cis = bootstrap_ci(clip_metric_sums(d, config, per), n_boot, seed)
@@ -186,6 +195,9 @@ def clip_metric_sums(d: dict[str, np.ndarray], config: MetricsConfig | None = No
     has_clips = "clip_index" in d
     clip = np.asarray(d["clip_index"]) if has_clips else np.arange(len(d["gt_xy"]))
     out = {k: clip_sums(s, c, clip) for k, (s, c) in per.items()}
+    if "traj_nll_tf" in d:  # a keyframe mean like the ADEs: one count per keyframe
+        tf = np.asarray(d["traj_nll_tf"], float)
+        out["traj_nll_tf"] = clip_sums(tf, np.ones_like(tf), clip)
     if "mcq_chosen" in d and "mcq_correct" in d:
         ok = mcq_correct(d["mcq_chosen"], d["mcq_correct"])
         if "mcq_clip_index" in d:

@@ -13,6 +13,26 @@ import numpy as np
 import torch
 
 
+ENV_PACKAGES = ("admemo", "torch", "transformers", "tokenizers", "numpy", "safetensors", "pyarrow", "pillow")
+
+
+def environment() -> dict:
+    """What a run's numbers depend on besides its config: Python, the versions of the packages in
+    :data:`ENV_PACKAGES` (None: not installed), torch's thread count and device. Sampled rollouts and float
+    reductions change with any of them, so two runs are comparable number for number only when this matches."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    def ver(name):
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return None
+
+    return {"python": platform.python_version(), "packages": {n: ver(n) for n in ENV_PACKAGES},
+            "torch_threads": torch.get_num_threads(), "cuda": torch.cuda.is_available(), "machine": platform.machine()}
+
+
 def rng_state() -> dict:
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
 

@@ -29,6 +29,7 @@ import torch
 from tqdm import tqdm
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
+from admemo.agent.grammar import TRAJ_END, TRAJ_START
 from admemo.agent.memory import prompt_memory
 from admemo.agent.prompts import AgentSpec, ClipFrames, driving_prompt
 from admemo.cli.configfile import config_to_dict, save_config
@@ -120,6 +121,19 @@ class SFTConfig:
     the target stays the curated entry. Memory mode ``ours`` only; drawn from (seed, step) so ``--resume``
     stays exact. Against exposure bias (a writer that copies its memory copies its own mistakes); not in the
     paper; 0 = off."""
+    memory_dropout: float = 0.0
+    """Probability that a driving sample's prompt memory is left out (an empty memory block; target and weight
+    kept). Memory modes ``ours`` / ``cot`` only; drawn from (seed, step) so ``--resume`` stays exact. Against
+    causal confusion: with curated memory in every prompt, the trajectory can be fitted from the memory's coarse
+    ego phase instead of the frames and the past trajectory; not in the paper; 0 = off. Measured (docs/design.md 8e,
+    standard data, one seed): 0.25 and 0.5 did not change the memory row's stops and cost MCQ."""
+    traj_weight: float = 1.0
+    """Weight of a driving sample's trajectory tokens (``<|traj_future_start|>`` .. ``<|traj_future_end|>``) in the
+    loss, relative to its CoT and memory tokens (1 = eq. 2 as written). The loss stays normalised by the batch's
+    token count. A memory-writing row has more text tokens per driving sample than the no-memory row, so the
+    trajectory's share of the gradient is smaller; this weight can give it back. Not in the paper. Measured
+    (docs/design.md 8e, standard data, one seed): 2 lowered the memory row's Avg. ADE by 0.14 m, left its stops as
+    they were and cost MCQ; 1 in every preset."""
     max_clips: int | None = None
     """Use only the first N clips of sft.parquet (default: all)."""
     save_every: int = 200
@@ -143,7 +157,8 @@ class SFTConfig:
         checks.at_least(self, 1, "micro_batches", "batch_size", "save_every", "max_clips", "max_steps", "stop_after")
         checks.at_least(self, 0, "window", "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2",
                         "perception")
-        checks.unit_closed(self, "min_lr_factor", "memory_noise")
+        checks.unit_closed(self, "min_lr_factor", "memory_noise", "memory_dropout")
+        checks.positive(self, "traj_weight")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail("betas", "two numbers in [0, 1)", self.betas)
 
@@ -242,6 +257,33 @@ def noisy_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSamp
     return out
 
 
+def dropped_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSample], clips, frames) -> list[SFTSample]:
+    """The batch of step ``step`` with each driving sample's prompt memory left out with probability
+    ``cfg.memory_dropout`` (target and weight kept): a pure function of (seed, step) and the batch."""
+    rng = np.random.default_rng([cfg.seed, 6, step])
+    out = []
+    for s, clip, fr in zip(batch, clips, frames):
+        if s.kind == "driving" and s.k and rng.random() < cfg.memory_dropout:
+            s = dataclasses.replace(s, prompt=driving_prompt(spec, clip, fr, s.k, []))
+        out.append(s)
+    return out
+
+
+def token_weights(samples: list[SFTSample], targets: list[list[int]], markers: tuple[int, int], traj_weight: float,
+                  width: int, device) -> torch.Tensor | None:
+    """(B, width) per-token loss weights of right-aligned responses (``score``'s layout): ``traj_weight`` on the
+    trajectory block of driving samples, 1 elsewhere; None when ``traj_weight`` is 1 (every weight 1)."""
+    if traj_weight == 1.0:
+        return None
+    from admemo.rollout.engine import BLOCK_TRAJ, block_labels
+    w = torch.ones((len(samples), width), device=device)
+    for i, (s, t) in enumerate(zip(samples, targets)):
+        if s.kind == "driving":
+            lab = torch.tensor(block_labels(markers, t, "driving"), device=device)
+            w[i, width - len(t):] = torch.where(lab == BLOCK_TRAJ, traj_weight, 1.0)
+    return w
+
+
 def train_sft(cfg: SFTConfig) -> Path:
     rank, world = _dist()
     seed_everything(cfg.seed)
@@ -291,6 +333,7 @@ def train_sft(cfg: SFTConfig) -> Path:
     logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if rank == 0 else None
     save_config(cfg.out / "sft_config.json", run_cfg, command="train sft")
     cache: dict = {}
+    markers = (model.encode_response(TRAJ_START)[0], model.encode_response(TRAJ_END)[0])
 
     def sample(ci, si):
         if ci not in cache:
@@ -311,6 +354,9 @@ def train_sft(cfg: SFTConfig) -> Path:
         if cfg.memory_noise > 0 and cfg.memory_mode == "ours" and cfg.task == "agent":
             batch = noisy_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
                                  [frames[index[i][0]] for i in chosen])
+        if cfg.memory_dropout > 0 and cfg.memory_mode in ("ours", "cot") and cfg.task == "agent":
+            batch = dropped_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
+                                   [frames[index[i][0]] for i in chosen])
         extra = rehearsal(model, cfg, step)
         # micro-batches of similar length and the rehearsal samples go through their own forward passes (own
         # padding); gradients add up before the one optimiser step, the loss is normalised by the batch's tokens
@@ -330,11 +376,13 @@ def train_sft(cfg: SFTConfig) -> Path:
                 with amp:
                     logp, mask = (ddp or model)([s.prompt for s in part], tp)
                 w = torch.tensor([s.weight for s in part], device=dev, dtype=logp.dtype)
-                nll = -(logp * mask).sum(1)
+                tw = token_weights(part, tp, markers, cfg.traj_weight, logp.shape[1], dev)
+                nll = -(logp * mask * (1.0 if tw is None else tw)).sum(1)
                 part_loss = (w * nll).sum() / ntok * world  # DDP averages gradients over ranks
                 part_loss.backward()
             loss = loss + part_loss.detach()
-            per_tok.append((nll / mask.sum(1).clamp(min=1)).detach())
+            plain = nll if tw is None else -(logp * mask).sum(1)  # the log shows the unweighted NLL
+            per_tok.append((plain / mask.sum(1).clamp(min=1)).detach())
         per_tok = torch.cat(per_tok)
         gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
