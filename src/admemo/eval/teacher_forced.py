@@ -44,15 +44,16 @@ def trajectory_nll(policy, spec, clips: list[Clip], batch_size: int = 32) -> lis
             part = samples[b0:b0 + batch_size]
             ids = [policy.encode_response(s.target) for s in part]
             with torch.no_grad():
-                logp, _ = policy.score([s.prompt for s in part], ids)
-            width = logp.shape[1]
+                logp, mask = policy.score([s.prompt for s in part], ids)
             for i, t in enumerate(ids):
+                lp = logp[i][mask[i]]  # this response's tokens in order, whatever the backend's padding side
                 a, b = t.index(t_start), len(t) - 1 - t[::-1].index(t_end)
                 pos = [j for j in range(a + 1, b) if t[j] in traj_ids]
                 if len(pos) != A.n_tokens:
                     raise ValueError(f"clip {clip.clip_id!r} keyframe {part[i].k}: {len(pos)} trajectory tokens in the "
                                      f"target, the action space has {A.n_tokens}")
-                off = width - len(t)
-                nll[b0 + i] = -float(logp[i, [off + j for j in pos]].mean())
+                if len(lp) != len(t):
+                    raise AssertionError(f"score returned {len(lp)} response positions for {len(t)} tokens")
+                nll[b0 + i] = -float(lp[pos].mean())
         out.append(nll)
     return out
