@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from admemo.agent.grammar import TRAJ_END, TRAJ_START, traj_token
+from admemo.agent.grammar import traj_token
 from admemo.agent.prompts import ClipFrames
 from admemo.schema.clip import Clip
 
@@ -28,7 +28,8 @@ def trajectory_nll(policy, spec, clips: list[Clip], batch_size: int = 32) -> lis
     """Per clip, (n_keyframes,) mean NLL per trajectory token (nats) of the curated driving response under
     teacher forcing (module docstring). ``spec``: the row's agent spec (memory mode, horizon, cameras)."""
     from admemo.training.samples import clip_samples
-    t_start, t_end = policy.encode_response(TRAJ_START)[0], policy.encode_response(TRAJ_END)[0]
+    from admemo.rollout.engine import traj_marker_ids
+    t_start, t_end = traj_marker_ids(policy)
     A = spec.action_space
     pieces = [policy.encode_response(traj_token(i)) for i in range(A.n_bins)]
     if any(len(p) != 1 for p in pieces):

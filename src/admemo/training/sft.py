@@ -29,7 +29,6 @@ import torch
 from tqdm import tqdm
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
-from admemo.agent.grammar import TRAJ_END, TRAJ_START
 from admemo.agent.memory import prompt_memory
 from admemo.agent.prompts import AgentSpec, ClipFrames, driving_prompt
 from admemo.cli.configfile import config_to_dict, save_config
@@ -242,31 +241,32 @@ def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
                       cfg.c2, "text_vqa") for _ in range(cfg.text_vqa)]
 
 
+def _with_prompt_memory(spec: AgentSpec, batch: list[SFTSample], clips, frames, rng, p: float, entries) -> list[SFTSample]:
+    """The batch with each driving sample (after the first keyframe) rebuilt, with probability ``p`` (draws from
+    ``rng``), with the prompt memory ``entries(clip, k)``; targets and weights kept."""
+    out = []
+    for s, clip, fr in zip(batch, clips, frames):
+        if s.kind == "driving" and s.k and rng.random() < p:
+            s = dataclasses.replace(s, prompt=driving_prompt(spec, clip, fr, s.k, entries(clip, s.k)))
+        out.append(s)
+    return out
+
+
 def noisy_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSample], clips, frames) -> list[SFTSample]:
     """The batch of step ``step`` with each driving sample's prompt memory perturbed with probability
     ``cfg.memory_noise`` (:func:`~admemo.training.memory_noise.perturb_entries`; target and weight kept): a pure
     function of (seed, step) and the batch."""
     from admemo.training.memory_noise import perturb_entries
     rng = np.random.default_rng([cfg.seed, 5, step])
-    out = []
-    for s, clip, fr in zip(batch, clips, frames):
-        if s.kind == "driving" and s.k and rng.random() < cfg.memory_noise:
-            entries = perturb_entries(prompt_memory(spec, clip, s.k), rng)
-            s = dataclasses.replace(s, prompt=driving_prompt(spec, clip, fr, s.k, entries))
-        out.append(s)
-    return out
+    return _with_prompt_memory(spec, batch, clips, frames, rng, cfg.memory_noise,
+                               lambda clip, k: perturb_entries(prompt_memory(spec, clip, k), rng))
 
 
 def dropped_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSample], clips, frames) -> list[SFTSample]:
     """The batch of step ``step`` with each driving sample's prompt memory left out with probability
     ``cfg.memory_dropout`` (target and weight kept): a pure function of (seed, step) and the batch."""
-    rng = np.random.default_rng([cfg.seed, 6, step])
-    out = []
-    for s, clip, fr in zip(batch, clips, frames):
-        if s.kind == "driving" and s.k and rng.random() < cfg.memory_dropout:
-            s = dataclasses.replace(s, prompt=driving_prompt(spec, clip, fr, s.k, []))
-        out.append(s)
-    return out
+    return _with_prompt_memory(spec, batch, clips, frames, np.random.default_rng([cfg.seed, 6, step]),
+                               cfg.memory_dropout, lambda clip, k: [])
 
 
 def token_weights(samples: list[SFTSample], targets: list[list[int]], markers: tuple[int, int], traj_weight: float,
@@ -333,7 +333,8 @@ def train_sft(cfg: SFTConfig) -> Path:
     logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if rank == 0 else None
     save_config(cfg.out / "sft_config.json", run_cfg, command="train sft")
     cache: dict = {}
-    markers = (model.encode_response(TRAJ_START)[0], model.encode_response(TRAJ_END)[0])
+    from admemo.rollout.engine import traj_marker_ids
+    markers = traj_marker_ids(model)
 
     def sample(ci, si):
         if ci not in cache:
