@@ -1,7 +1,10 @@
 from hypothesis import given, settings, strategies as st
 
-from admemo.agent.grammar import (ANS_END, COT_START, MEM_END, SPECIAL_TOKENS, TRAJ_END, parse_answer, parse_driving,
-                                  render_answer, render_driving, render_memory_block)
+import pytest
+
+from admemo.agent.grammar import (ANS_END, COT_START, MEM_END, MEM_START, RESPONSE_ORDERS, SPECIAL_TOKENS, TRAJ_END,
+                                  TRAJ_START, driving_end, parse_answer, parse_driving, render_answer, render_driving,
+                                  render_memory_block)
 
 
 def test_driving_roundtrip():
@@ -9,6 +12,24 @@ def test_driving_roundtrip():
     p = parse_driving(text, 4, 10)
     assert p.cot == "Stay stopped and wait." and p.memory == "The left car stays still." and p.traj_ids == [1, 2, 3, 4]
     assert all(p.ok(k) for k in ("cot", "memory", "traj"))
+
+
+def test_both_response_orders_render_their_blocks_in_order_and_parse_alike():
+    papers = render_driving("c", "m", [1, 2, 3, 4])
+    after = render_driving("c", "m", [1, 2, 3, 4], "cot-traj-mem")
+    assert papers.index(MEM_START) < papers.index(TRAJ_START) and papers.endswith(TRAJ_END)
+    assert after.index(TRAJ_END) < after.index(MEM_START) and after.endswith(MEM_END)
+    assert sorted(papers) == sorted(after)  # the same blocks, moved
+    for text in (papers, after):
+        p = parse_driving(text, 4, 10)
+        assert (p.cot, p.memory, p.traj_ids) == ("c", "m", [1, 2, 3, 4])
+    assert [driving_end(o) for o in RESPONSE_ORDERS] == [TRAJ_END, MEM_END]
+    # stopped at the trajectory's end (max tokens) before the entry: the trajectory is kept, the entry is missing
+    p = parse_driving(after[: after.index(MEM_START)], 4, 10)
+    assert p.traj_ids == [1, 2, 3, 4] and p.status["memory"] == "missing"
+    for bad in (lambda: render_driving("c", "m", [1], "traj-first"), lambda: driving_end("traj-first")):
+        with pytest.raises(ValueError, match="traj-first"):
+            bad()
 
 
 def test_truncated_and_bad_outputs():

@@ -12,7 +12,7 @@ def test_round_trip_through_json_keeps_every_field():
     d = json.loads(json.dumps(spec.to_dict()))  # plain JSON types only
     assert d == {"version": 1, "memory_mode": "reference", "window": 7, "reference_kind": "cot", "n_bins": 128,
                  "traj_stride": 8, "hist_stride": 5, "cameras": ["camera_front_wide_120fov", "camera_cross_left_120fov"],
-                 "frames_per_camera": 2}
+                 "frames_per_camera": 2, "response_order": "cot-mem-traj"}
     back = AgentSpec.from_dict(d)
     assert back == spec and back.action_space.n_tokens == spec.action_space.n_tokens
     assert back.cameras == ("camera_front_wide_120fov", "camera_cross_left_120fov")
@@ -38,6 +38,7 @@ def test_defaults_come_from_one_place():
     ({"n_bins": 64, "traj_stride": 1, "hist_stride": 1, "cameras": ["a", "a"]}, "cameras"),
     ({"n_bins": 64, "traj_stride": 1, "hist_stride": 1, "cameras": "a"}, "cameras"),
     ({"n_bins": 64, "traj_stride": 1, "hist_stride": 1, "version": 2}, "version"),
+    ({"n_bins": 64, "traj_stride": 1, "hist_stride": 1, "response_order": "traj-first"}, "response_order"),
 ])
 def test_bad_dicts_are_refused_naming_the_key(d, word):
     with pytest.raises(ValueError, match=word):
@@ -62,3 +63,13 @@ def test_per_camera_frame_counts_round_trip():
         AgentSpec.for_bins(64, cameras=cams[:2], frames_per_camera=(4, 1, 1))
     with pytest.raises(ValueError, match="one count per camera"):
         AgentSpec.for_bins(64, frames_per_camera=(4,))
+
+
+def test_response_order_round_trips_and_defaults_to_the_papers():
+    spec = AgentSpec.for_bins(64)
+    assert spec.response_order == "cot-mem-traj"
+    after = spec.replace(response_order="cot-traj-mem")
+    assert AgentSpec.from_dict(json.loads(json.dumps(after.to_dict()))) == after
+    assert after.replace(window=3).response_order == "cot-traj-mem"  # replace keeps it
+    with pytest.raises(ValueError, match="response_order"):
+        AgentSpec.for_bins(64, response_order="mem-first")

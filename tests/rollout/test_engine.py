@@ -12,8 +12,9 @@ from admemo.training.sft import spec_for
 class ScriptedPolicy:
     """Writes a random memory id per call, so rollouts' memories differ; answers 'A'."""
 
-    def __init__(self, n_tokens, seed=0):
-        self.n_tokens, self.rng, self.config = n_tokens, np.random.default_rng(seed), None
+    def __init__(self, n_tokens, seed=0, order="cot-mem-traj"):
+        self.n_tokens, self.rng, self.config, self.order = n_tokens, np.random.default_rng(seed), None, order
+        self.stops = []
         self.vocab = {t: i for i, t in enumerate(SPECIAL_TOKENS)}
 
     def encode_response(self, text):
@@ -21,11 +22,12 @@ class ScriptedPolicy:
 
     def generate(self, prompts, temperature, top_p, max_new_tokens, stop_text, generator):
         out = []
+        self.stops.append(tuple(stop_text))
         for p in prompts:
             if "Question:" in p.text:
                 text = render_answer("r", "A")
             else:
-                text = render_driving("c", f"note {self.rng.integers(1000)}", [64] * self.n_tokens)
+                text = render_driving("c", f"note {self.rng.integers(1000)}", [64] * self.n_tokens, self.order)
             out.append(Sample([self.vocab["<|traj_future_start|>"], 1, self.vocab["<|traj_future_end|>"]], [-1.0] * 3, text))
         return out
 
@@ -43,6 +45,23 @@ def test_memories_are_per_rollout(tiny_data):
     assert all(text.count("] note ") == 3 for text in own.values())  # the three notes it wrote, newest first
     assert all(r.traj_xy is not None and r.traj_xy.shape == (64, 2) for r in res.records if r.step >= 0)
     assert [r.answer for r in res.records if r.step < 0] == [0, 0, 0]
+
+
+def test_the_entry_after_the_trajectory_is_read_back_and_stops_generation(tiny_data):
+    from admemo.agent.grammar import MEM_END, TRAJ_END
+    from admemo.agent.prompts import AgentSpec
+    clip = next(read_clips(tiny_data / "test.parquet"))
+    spec = AgentSpec.for_bins(128, 8, 5, "ours", 30, response_order="cot-traj-mem")
+    pol = ScriptedPolicy(spec.action_space.n_tokens, order="cot-traj-mem")
+    res = run_rollouts(pol, spec, [clip], 2)
+    n = len(clip.keyframes)
+    assert pol.stops[:n] == [(MEM_END,)] * n  # a driving response of this order ends with the entry
+    last = [r for r in res.records if r.step == n - 1]
+    assert all(r.prompt.text.count("] note ") == n - 1 for r in last)  # every entry it wrote came back
+    assert all(r.traj_xy is not None and r.memory.startswith("note ") for r in res.records if r.step >= 0)
+    paper = ScriptedPolicy(spec.action_space.n_tokens)
+    run_rollouts(paper, spec.replace(response_order="cot-mem-traj"), [clip], 1)
+    assert paper.stops[0] == (TRAJ_END,)
 
 
 def test_k_rollouts_with_their_own_memories(tiny_model_factory, tiny_data):

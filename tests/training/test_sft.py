@@ -124,3 +124,20 @@ def test_traj_weight_changes_the_update_and_resumes_exactly(tiny_data, tmp_path)
     train_sft(_cfg(tiny_data, tmp_path / "r", max_steps=3, traj_weight=3.0, resume=True))
     for (s, a), (_, b) in zip(_losses(tmp_path / "w"), _losses(tmp_path / "r")):
         assert a == pytest.approx(b, rel=1e-6, abs=1e-7), s
+
+
+def test_response_order_sets_the_targets_and_is_saved_with_the_model(tiny_data, tmp_path):
+    from admemo.agent.grammar import MEM_END, TRAJ_END
+    from admemo.agent.prompts import ClipFrames
+    from admemo.models.loading import load_policy
+    from admemo.schema import read_clips
+    from admemo.training.samples import clip_samples
+    run = train_sft(_cfg(tiny_data, tmp_path / "a", max_steps=1, response_order="cot-traj-mem"))
+    spec = load_policy(run).agent_spec
+    assert spec.response_order == "cot-traj-mem" and spec.memory_mode == "ours"
+    clip = next(read_clips(tiny_data / "sft.parquet"))
+    driving = [s.target for s in clip_samples(spec, clip, frames=ClipFrames(clip)) if s.kind == "driving"]
+    paper = [s.target for s in clip_samples(spec.replace(response_order="cot-mem-traj"), clip, frames=ClipFrames(clip))
+             if s.kind == "driving"]
+    assert all(t.endswith(MEM_END) for t in driving) and all(t.endswith(TRAJ_END) for t in paper)
+    assert [sorted(t) for t in driving] == [sorted(t) for t in paper]  # the same text, blocks moved

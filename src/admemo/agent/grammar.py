@@ -1,8 +1,11 @@
 """Output grammar of the agent (docs/design.md) and a parser that never raises.
 
-Driving mode::
+Driving mode (response order ``cot-mem-traj``, the paper's y_drive)::
 
     <|cot_start|> text <|cot_end|><|mem_start|> text <|mem_end|><|traj_future_start|> <i..>... <|traj_future_end|>
+
+or, in response order ``cot-traj-mem`` (not in the paper; :data:`RESPONSE_ORDERS`), the memory block after the
+trajectory. The parser finds each block by its markers, so it reads either order.
 
 VQA mode: ``<|answer_start|> rationale ... Answer: X <|answer_end|>``.
 Memory block of the prompt: newest first, one entry per line, ``[-0.4s] <text>``; at most ``T``
@@ -27,6 +30,12 @@ SPECIAL_TOKENS = (COT_START, COT_END, MEM_START, MEM_END, TRAJ_START, TRAJ_END, 
                   ANS_START, ANS_END, IMAGE)
 MEMORY_MODES = ("none", "cot", "ours", "reference")
 """What the memory block holds: nothing; past CoT text; the model's own memory; curated memory."""
+RESPONSE_ORDERS = ("cot-mem-traj", "cot-traj-mem")
+"""Order of a driving response's blocks. ``cot-mem-traj``: the paper's y_drive (CoT, memory entry, trajectory).
+``cot-traj-mem`` (not in the paper): the entry after the trajectory, so the trajectory is conditioned on the
+prompt and the CoT but not on the entry being written, and a deployment gets its control output before the
+entry is written (docs/design.md 8f: on the embedded all-way stop the paper's order cost the memory row its
+stops)."""
 
 _TRAJ_TOKEN = re.compile(r"<i(\d+)>")
 
@@ -39,9 +48,22 @@ def render_tokens(ids) -> str:
     return "".join(traj_token(int(i)) for i in ids)
 
 
-def render_driving(cot: str, memory: str, traj_ids) -> str:
-    """The driving response (the SFT target)."""
-    return f"{COT_START} {cot} {COT_END}{MEM_START} {memory} {MEM_END}{TRAJ_START} {render_tokens(traj_ids)} {TRAJ_END}"
+def render_driving(cot: str, memory: str, traj_ids, order: str = "cot-mem-traj") -> str:
+    """The driving response (the SFT target), its blocks in ``order`` (one of :data:`RESPONSE_ORDERS`)."""
+    head, mem = f"{COT_START} {cot} {COT_END}", f"{MEM_START} {memory} {MEM_END}"
+    traj = f"{TRAJ_START} {render_tokens(traj_ids)} {TRAJ_END}"
+    if order == "cot-mem-traj":
+        return head + mem + traj
+    if order == "cot-traj-mem":
+        return head + traj + mem
+    raise ValueError(f"response order {order!r} not in {RESPONSE_ORDERS}")
+
+
+def driving_end(order: str) -> str:
+    """The marker that ends a driving response of ``order``: generation stops there."""
+    if order not in RESPONSE_ORDERS:
+        raise ValueError(f"response order {order!r} not in {RESPONSE_ORDERS}")
+    return TRAJ_END if order == "cot-mem-traj" else MEM_END
 
 
 def render_answer(rationale: str, letter: str) -> str:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, TRAJ_END,
+from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, driving_end,
                                   render_answer, render_driving, render_memory_block, render_tokens)
 from admemo.agent.spec import AgentSpec
 from admemo.models.base import PromptInput
@@ -137,7 +137,7 @@ def current_speed(spec: AgentSpec, clip: Clip, k: int) -> float:
 def driving_target(spec: AgentSpec, clip: Clip, k: int, memory_text: str | None = None) -> str:
     kf = clip.keyframes[k]
     ids = spec.action_space.encode(future_xy(clip, kf.index), current_speed(spec, clip, k))
-    return render_driving(kf.cot, kf.memory if memory_text is None else memory_text, ids)
+    return render_driving(kf.cot, kf.memory if memory_text is None else memory_text, ids, spec.response_order)
 
 
 def answer_target(clip: Clip) -> str:
@@ -149,4 +149,10 @@ def memwrite_target(clip: Clip, k: int) -> str:
     return f"{MEM_START} {clip.keyframes[k].memory} {MEM_END}"
 
 
-STOP = {"driving": (TRAJ_END,), "vqa": (ANS_END,), "memwrite": (MEM_END,)}
+STOP = {"vqa": (ANS_END,), "memwrite": (MEM_END,)}
+"""Stop strings of the VQA and memory-writing modes; a driving response's depend on the spec (:func:`driving_stop`)."""
+
+
+def driving_stop(spec: AgentSpec) -> tuple[str, ...]:
+    """Stop strings of a driving response: the end marker of its last block (``spec.response_order``)."""
+    return (driving_end(spec.response_order),)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from admemo.agent.grammar import MEMORY_MODES
+from admemo.agent.grammar import MEMORY_MODES, RESPONSE_ORDERS
 from admemo.defaults import WINDOW
 from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.trajectory.action_space import HistoryTokenizer, UnicycleActionSpace
@@ -26,7 +26,7 @@ REFERENCE_KINDS = ("memory", "cot")
 
 SPEC_VERSION = 1
 _KEYS = ("version", "memory_mode", "window", "reference_kind", "n_bins", "traj_stride", "hist_stride", "cameras",
-         "frames_per_camera")
+         "frames_per_camera", "response_order")
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,17 @@ class AgentSpec:
     frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME
     """Frames per camera in a driving / VQA prompt: the latest at or before t0-(n-1)*0.1 s ... t0. One int for
     every camera, or one count per entry of ``cameras`` (e.g. (4, 1, 1): 4 front frames, the t0 frame of the others)."""
+    response_order: str = "cot-mem-traj"
+    """Order of the driving response's blocks, one of :data:`admemo.agent.grammar.RESPONSE_ORDERS`: the paper's
+    (CoT, memory entry, trajectory) or ``cot-traj-mem`` (the entry after the trajectory; not in the paper)."""
 
     def __post_init__(self):
         if self.memory_mode not in MEMORY_MODES:
             raise ValueError(f"AgentSpec.memory_mode {self.memory_mode!r} not in {MEMORY_MODES}")
         if self.reference_kind not in REFERENCE_KINDS:
             raise ValueError(f"AgentSpec.reference_kind {self.reference_kind!r} not in {REFERENCE_KINDS}")
+        if self.response_order not in RESPONSE_ORDERS:
+            raise ValueError(f"AgentSpec.response_order {self.response_order!r} not in {RESPONSE_ORDERS}")
         if not isinstance(self.window, int) or isinstance(self.window, bool) or self.window < 0:
             raise ValueError(f"AgentSpec.window must be an int >= 0 (memory entries), got {self.window!r}")
         if self.cameras is not None:
@@ -79,12 +84,13 @@ class AgentSpec:
     @staticmethod
     def for_bins(n_bins: int, traj_stride: int = 1, hist_stride: int = 1, memory_mode: str = "ours",
                  window: int = WINDOW, reference_kind: str = "memory", cameras: tuple[str, ...] | None = None,
-                 frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME) -> "AgentSpec":
+                 frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME,
+                 response_order: str = "cot-mem-traj") -> "AgentSpec":
         """The spec of a model with ``n_bins`` token bins and the given control / history strides (samples)."""
         return AgentSpec(UnicycleActionSpace(stride=traj_stride, n_bins=n_bins),
                          HistoryTokenizer(stride=hist_stride, n_bins=n_bins, dx_range=(-0.5 * hist_stride, 3.5 * hist_stride),
                                           dy_range=(-0.5 * hist_stride, 0.5 * hist_stride)), memory_mode, window,
-                         reference_kind, cameras, frames_per_camera)
+                         reference_kind, cameras, frames_per_camera, response_order)
 
     def replace(self, **changes) -> "AgentSpec":
         """A copy with some of the ``to_dict`` fields changed (e.g. ``memory_mode``, ``window``)."""
@@ -97,7 +103,8 @@ class AgentSpec:
              "traj_stride": int(self.action_space.stride), "hist_stride": int(self.history.stride),
              "cameras": None if self.cameras is None else list(self.cameras),
              "frames_per_camera": (list(self.frames_per_camera) if isinstance(self.frames_per_camera, tuple)
-                                   else int(self.frames_per_camera))}
+                                   else int(self.frames_per_camera)),
+             "response_order": self.response_order}
         rebuilt = AgentSpec.from_dict(d)
         if rebuilt.action_space != self.action_space or rebuilt.history != self.history:
             raise ValueError("AgentSpec.to_dict: this spec's action space / history tokenizer differ from what "
@@ -125,4 +132,5 @@ class AgentSpec:
         fpc = d.get("frames_per_camera", FRAMES_PER_KEYFRAME)
         return AgentSpec.for_bins(d["n_bins"], d["traj_stride"], d["hist_stride"], d.get("memory_mode", "ours"),
                                   d.get("window", WINDOW), d.get("reference_kind", "memory"),
-                                  None if cams is None else tuple(cams), tuple(fpc) if isinstance(fpc, list) else fpc)
+                                  None if cams is None else tuple(cams), tuple(fpc) if isinstance(fpc, list) else fpc,
+                                  d.get("response_order", "cot-mem-traj"))

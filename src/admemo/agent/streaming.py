@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from admemo.agent.grammar import ANS_END, MEM_END, TRAJ_END, parse_answer, parse_driving
+from admemo.agent.grammar import ANS_END, MEM_END, parse_answer, parse_driving
 from admemo.agent.memory import prompt_memory, written_entry
-from admemo.agent.prompts import AgentSpec, build_driving, build_memwrite, build_vqa
+from admemo.agent.prompts import AgentSpec, build_driving, build_memwrite, build_vqa, driving_stop
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 
 
@@ -65,7 +65,7 @@ class StreamingAgent:
     def step(self, frames: np.ndarray, past_xy: np.ndarray) -> StepOutput:
         keyframe = self._calls % self.every == 0
         self._calls += 1
-        out = self._gen(build_driving(self.spec, np.asarray(frames), np.asarray(past_xy), self._memory()), TRAJ_END)
+        out = self._gen(build_driving(self.spec, np.asarray(frames), np.asarray(past_xy), self._memory()), driving_stop(self.spec)[0])
         A = self.spec.action_space
         p = parse_driving(out.text, A.n_tokens, A.n_bins)
         v0 = float(self.spec.history.current_speed(np.asarray(past_xy)))

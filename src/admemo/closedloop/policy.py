@@ -14,7 +14,7 @@ import torch
 
 from admemo.agent.grammar import parse_driving
 from admemo.agent.memory import prompt_memory
-from admemo.agent.prompts import STOP, build_driving
+from admemo.agent.prompts import build_driving, driving_stop
 from admemo.agent.spec import AgentSpec
 from admemo.closedloop.episode import DriverOutput, Observation
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
@@ -81,7 +81,7 @@ class PolicyDriver:
 
     def drive(self, obs: list[Observation]) -> list[DriverOutput]:
         prompts = [self.prompt(o) for o in obs]
-        outs = self.policy.generate(prompts, self.temperature, self.top_p, self.max_new_tokens, STOP["driving"],
+        outs = self.policy.generate(prompts, self.temperature, self.top_p, self.max_new_tokens, driving_stop(self.spec),
                                     self.generator)
         res = []
         for o, out in zip(obs, outs):

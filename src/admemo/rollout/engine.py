@@ -16,7 +16,7 @@ import torch
 
 from admemo.agent.grammar import TRAJ_END, TRAJ_START, parse_answer, parse_driving
 from admemo.agent.memory import prompt_memory, written_entry
-from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, current_speed, driving_prompt, vqa_prompt
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, current_speed, driving_prompt, driving_stop, vqa_prompt
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.metrics.core import ade_per_rollout
 from admemo.models.base import Policy, PromptInput
@@ -105,7 +105,7 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
         jobs = [(c, i) for c, clip in enumerate(clips) if j < len(clip.keyframes) for i in range(k)]
         prompts = [driving_prompt(spec, clips[c], frames[c], j, prompt_memory(spec, clips[c], j, memory[c][i]))
                    for c, i in jobs]
-        outs = policy.generate(prompts, temperature, top_p, max_new_tokens, STOP["driving"], generator)
+        outs = policy.generate(prompts, temperature, top_p, max_new_tokens, driving_stop(spec), generator)
         for (c, i), p, o in zip(jobs, prompts, outs):
             clip = clips[c]
             parsed = parse_driving(o.text, A.n_tokens, A.n_bins)

@@ -73,6 +73,11 @@ class SFTConfig:
     frames_per_camera: tuple[int, ...] | None = None
     """Frames per camera and keyframe (t0-(n-1)*0.1 s ... t0), one count per camera. None: what the data
     declares in ``clip.meta["frames_per_camera"]``, else 4 (App. B.3's four frames)."""
+    response_order: Literal["cot-mem-traj", "cot-traj-mem"] = "cot-mem-traj"
+    """Order of the driving target's blocks (saved in the model's ``AgentSpec``, so RL, eval and deployment
+    generate in it). ``cot-mem-traj``: the paper's y_drive. ``cot-traj-mem`` (not in the paper): the memory entry
+    after the trajectory, so the trajectory is not conditioned on the entry being written (docs/design.md 8f).
+    A saved model given as ``--init`` is trained in this order, whatever order it was saved with."""
     epochs: float = 2.0
     """Passes over the SFT samples (> 0; fractions allowed)."""
     batch_size: int = 128
@@ -305,7 +310,8 @@ def train_sft(cfg: SFTConfig) -> Path:
         cams, fpc = tuple(prior.cameras), prior.camera_counts(len(prior.cameras))
     else:
         cams, fpc = data_cameras(clips[0], cfg.cameras, cfg.frames_per_camera)
-    spec = spec_for(model, cfg.memory_mode, cfg.window).replace(cameras=list(cams), frames_per_camera=list(fpc))
+    spec = spec_for(model, cfg.memory_mode, cfg.window).replace(cameras=list(cams), frames_per_camera=list(fpc),
+                                                                response_order=cfg.response_order)
     stamp_model(model, spec, clips[0], "sft" if cfg.task == "agent" else "perception", cfg.out, config_to_dict(run_cfg))
     dev = torch.device("cuda", rank % max(1, torch.cuda.device_count())) if torch.cuda.is_available() else torch.device("cpu")
     model.to(dev)
