@@ -89,3 +89,11 @@ def test_a_failing_lane_is_reported_in_one_line(tmp_path, capfd):
     assert str(err) == ("reproduce: stage 'bad' failed: data/test.parquet: clip 'c1': keyframes: not sorted; "
                         "rerun to resume (finished stages are kept)")
     assert "Traceback" not in capfd.readouterr().err
+
+
+def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
+    from admemo.eval.reproduce import PRESETS, preset_of
+    p = preset_of(ReproduceConfig(out=tmp_path, preset="standard", response_order="cot-traj-mem"))
+    assert p.sft == {**PRESETS["standard"].sft, "response_order": "cot-traj-mem"} and p.rl == PRESETS["standard"].rl
+    assert preset_of(ReproduceConfig(out=tmp_path, preset="standard")) == PRESETS["standard"]  # presets: the paper's order
+    assert "response_order" not in PRESETS["standard"].sft

@@ -167,6 +167,11 @@ class ReproduceConfig:
     "SFT over seeds" (per-seed values, seed-pooled paired comparison). The paired clip bootstrap of one training run
     per row does not cover training-seed variance, which at this scale is as large as the row differences
     (measured, docs/design.md 8e). About 16 min per seed on 2 cores (standard), so no preset turns it on."""
+    response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
+    """Order of the driving response of every SFT row (and so of their RL rows; ``SFTConfig.response_order``). None:
+    the preset's, which is the paper's (CoT, memory entry, trajectory) in every preset. ``cot-traj-mem`` writes the
+    entry after the trajectory (not in the paper): measured by hand at standard scale, it removed most of the memory
+    rows' stop gap (docs/design.md 8f); the presets keep the paper's order until a fresh-clone run confirms it."""
     vqa_lams: tuple[float, ...] = ()
     """lambda_VQA values of the App. ablation (besides the RL config's own, 0.5): AD-Memo's Da Capo row trained
     again with each (same seed, SFT model and steps); tables.md then gets "lambda_VQA ablation" (one row per value,
@@ -295,8 +300,16 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     return res if cfg.world == "both" else res[cfg.world]
 
 
-def _reproduce_allway(cfg: ReproduceConfig) -> dict:
+def preset_of(cfg: ReproduceConfig) -> Preset:
+    """The preset a run uses: ``cfg.preset`` with ``cfg.overrides`` and ``cfg.response_order`` applied."""
     p = dataclasses.replace(PRESETS[cfg.preset], **cfg.overrides)
+    if cfg.response_order is not None:
+        p = dataclasses.replace(p, sft={**p.sft, "response_order": cfg.response_order})
+    return p
+
+
+def _reproduce_allway(cfg: ReproduceConfig) -> dict:
+    p = preset_of(cfg)
     out, data = cfg.out, cfg.out / "data"
     (out / "stages").mkdir(parents=True, exist_ok=True)
     (out / "stages" / "FAILED").unlink(missing_ok=True)

@@ -62,3 +62,14 @@ def test_rl_trainer_logs_and_resumes(tiny_model_factory, tiny_data, tmp_path):
     for x, y in zip(rows, again):
         for key in ("reward", "loss", "kl"):
             assert float(x[key]) == pytest.approx(float(y[key]), rel=1e-6, abs=1e-9, nan_ok=True), key
+
+
+def test_rl_keeps_the_response_order_the_model_was_trained_in(tiny_model_factory, tiny_data, tmp_path):
+    from admemo.models.loading import load_policy
+    from admemo.training.sft import spec_for
+    m = tiny_model_factory()
+    m.agent_spec = spec_for(m, "ours", 8).replace(response_order="cot-traj-mem")
+    m.save_pretrained(tmp_path / "sft")
+    run = train_rl(RLConfig.tiny_preset(init=tmp_path / "sft", data=tiny_data, out=tmp_path / "rl", steps=1,
+                                        clips_per_step=1, k=2, max_new_tokens=8, accum_rows=64, micro_batch=32, window=8))
+    assert load_policy(run).agent_spec.response_order == "cot-traj-mem"
