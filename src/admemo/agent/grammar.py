@@ -34,8 +34,8 @@ RESPONSE_ORDERS = ("cot-mem-traj", "cot-traj-mem")
 """Order of a driving response's blocks. ``cot-mem-traj``: the paper's y_drive (CoT, memory entry, trajectory).
 ``cot-traj-mem`` (not in the paper): the entry after the trajectory, so the trajectory is conditioned on the
 prompt and the CoT but not on the entry being written, and a deployment gets its control output before the
-entry is written (docs/design.md 8f: on the embedded all-way stop the paper's order cost the memory row its
-stops)."""
+entry is written (docs/design.md 8f: on the embedded all-way stop it removed most of the memory row's stop gap
+after SFT, measured over two SFT seeds)."""
 
 _TRAJ_TOKEN = re.compile(r"<i(\d+)>")
 
