@@ -30,7 +30,9 @@ SPECIAL_TOKENS = (COT_START, COT_END, MEM_START, MEM_END, TRAJ_START, TRAJ_END, 
                   ANS_START, ANS_END, IMAGE)
 MEMORY_MODES = ("none", "cot", "ours", "reference")
 """What the memory block holds: nothing; past CoT text; the model's own memory; curated memory."""
-RESPONSE_ORDERS = ("cot-mem-traj", "cot-traj-mem")
+PAPER_ORDER = "cot-mem-traj"
+"""The paper's driving-response order (y_drive = CoT, memory entry, trajectory): the default everywhere."""
+RESPONSE_ORDERS = (PAPER_ORDER, "cot-traj-mem")
 """Order of a driving response's blocks. ``cot-mem-traj``: the paper's y_drive (CoT, memory entry, trajectory).
 ``cot-traj-mem`` (not in the paper): the entry after the trajectory, so the trajectory is conditioned on the
 prompt and the CoT but not on the entry being written, and a deployment gets its control output before the
@@ -48,11 +50,11 @@ def render_tokens(ids) -> str:
     return "".join(traj_token(int(i)) for i in ids)
 
 
-def render_driving(cot: str, memory: str, traj_ids, order: str = "cot-mem-traj") -> str:
+def render_driving(cot: str, memory: str, traj_ids, order: str = PAPER_ORDER) -> str:
     """The driving response (the SFT target), its blocks in ``order`` (one of :data:`RESPONSE_ORDERS`)."""
     head, mem = f"{COT_START} {cot} {COT_END}", f"{MEM_START} {memory} {MEM_END}"
     traj = f"{TRAJ_START} {render_tokens(traj_ids)} {TRAJ_END}"
-    if order == "cot-mem-traj":
+    if order == PAPER_ORDER:
         return head + mem + traj
     if order == "cot-traj-mem":
         return head + traj + mem
@@ -63,7 +65,7 @@ def driving_end(order: str) -> str:
     """The marker that ends a driving response of ``order``: generation stops there."""
     if order not in RESPONSE_ORDERS:
         raise ValueError(f"response order {order!r} not in {RESPONSE_ORDERS}")
-    return TRAJ_END if order == "cot-mem-traj" else MEM_END
+    return TRAJ_END if order == PAPER_ORDER else MEM_END
 
 
 def render_answer(rationale: str, letter: str) -> str:

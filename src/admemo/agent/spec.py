@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from admemo.agent.grammar import MEMORY_MODES, RESPONSE_ORDERS
+from admemo.agent.grammar import MEMORY_MODES, PAPER_ORDER, RESPONSE_ORDERS
 from admemo.defaults import WINDOW
 from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.trajectory.action_space import HistoryTokenizer, UnicycleActionSpace
@@ -46,7 +46,7 @@ class AgentSpec:
     frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME
     """Frames per camera in a driving / VQA prompt: the latest at or before t0-(n-1)*0.1 s ... t0. One int for
     every camera, or one count per entry of ``cameras`` (e.g. (4, 1, 1): 4 front frames, the t0 frame of the others)."""
-    response_order: str = "cot-mem-traj"
+    response_order: str = PAPER_ORDER
     """Order of the driving response's blocks, one of :data:`admemo.agent.grammar.RESPONSE_ORDERS`: the paper's
     (CoT, memory entry, trajectory) or ``cot-traj-mem`` (the entry after the trajectory; not in the paper)."""
 
@@ -85,7 +85,7 @@ class AgentSpec:
     def for_bins(n_bins: int, traj_stride: int = 1, hist_stride: int = 1, memory_mode: str = "ours",
                  window: int = WINDOW, reference_kind: str = "memory", cameras: tuple[str, ...] | None = None,
                  frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME,
-                 response_order: str = "cot-mem-traj") -> "AgentSpec":
+                 response_order: str = PAPER_ORDER) -> "AgentSpec":
         """The spec of a model with ``n_bins`` token bins and the given control / history strides (samples)."""
         return AgentSpec(UnicycleActionSpace(stride=traj_stride, n_bins=n_bins),
                          HistoryTokenizer(stride=hist_stride, n_bins=n_bins, dx_range=(-0.5 * hist_stride, 3.5 * hist_stride),
@@ -133,4 +133,4 @@ class AgentSpec:
         return AgentSpec.for_bins(d["n_bins"], d["traj_stride"], d["hist_stride"], d.get("memory_mode", "ours"),
                                   d.get("window", WINDOW), d.get("reference_kind", "memory"),
                                   None if cams is None else tuple(cams), tuple(fpc) if isinstance(fpc, list) else fpc,
-                                  d.get("response_order", "cot-mem-traj"))
+                                  d.get("response_order", PAPER_ORDER))

@@ -169,8 +169,8 @@ class ReproduceConfig:
     (measured, docs/design.md 8e). About 16 min per seed on 2 cores (standard), so no preset turns it on."""
     response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
     """Order of the driving response of every all-way-stop SFT row (and so of their RL rows; ``SFTConfig.response_order``;
-    the general-driving part keeps its preset's). None:
-    the preset's, which is the paper's (CoT, memory entry, trajectory) in every preset. ``cot-traj-mem`` writes the
+    the general-driving part keeps its preset's). None: the preset's, which is the paper's (CoT, memory entry,
+    trajectory) in every preset. ``cot-traj-mem`` writes the
     entry after the trajectory (not in the paper): measured by hand at standard scale, it removed most of the memory
     rows' stop gap (docs/design.md 8f); the presets keep the paper's order until a fresh-clone run confirms it."""
     vqa_lams: tuple[float, ...] = ()
