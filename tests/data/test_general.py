@@ -69,6 +69,21 @@ def test_curated_build_with_the_rule_annotator(tmp_path):
     other = {c.clip_id: c for s in ("sft", "rl", "test") for c in read_clips(nog / f"{s}.parquet")}
     assert set(other) == {c.clip_id for c in clips}
     assert all(other[c.clip_id].meta["use_graph"] is False and c.meta["use_graph"] is True for c in clips)
+    # --no-merge: the same curation's unmerged variant as keyframe memory (what with_memory_variant derives)
+    from admemo.curation.graph import with_memory_variant
+    un = tmp_path / "u"
+    assert main(["data", "general", "--out", str(un), "--clips", "3", "--shard-size", "4", "--seed", "1",
+                 "--no-merge"]) == 0
+    assert json.loads((un / "manifest.json").read_text())["memory_variant"] == "unmerged"
+    assert "unmerged (`--no-merge`" in (un / "README.md").read_text()
+    unm = {c.clip_id: c for s in ("sft", "rl", "test") for c in read_clips(un / f"{s}.parquet")}
+    for c in clips:
+        u, derived = unm[c.clip_id], with_memory_variant(c, "unmerged")
+        assert [k.memory for k in u.keyframes] == c.meta["memory_unmerged"] == [k.memory for k in derived.keyframes]
+        assert [k.cot for k in u.keyframes] == [k.cot for k in c.keyframes] and u.mcq == c.mcq
+        assert u.meta["memory_variant"] == derived.meta["memory_variant"] == "unmerged"
+        assert [k.memory for k in with_memory_variant(u, "merged").keyframes] == [k.memory for k in c.keyframes]
+    assert any(k.memory != m for c in clips for k, m in zip(c.keyframes, c.meta["memory_unmerged"]))
 
 
 def test_general_card_text_for_an_uncurated_manifest():

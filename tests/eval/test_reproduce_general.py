@@ -14,7 +14,8 @@ SMALL = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
 OV = dict(clips=10, shard_size=14, window=8,
           sft=dict(epochs=1.0, max_steps=1, tiny=SMALL, batch_size=8, c1=1.0),
           rl=dict(steps=1, clips_per_step=1, k=2, max_new_tokens=8, accum_rows=64, micro_batch=32),
-          eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=8, bootstrap=20))
+          eval=dict(rollouts=2, clips_per_batch=4, max_new_tokens=8, bootstrap=20),
+          portability=dict(train_steps=1, max_new_tokens=4, memory_max_new_tokens=4, n_boot=20))
 
 
 @pytest.fixture(scope="module")
@@ -51,13 +52,21 @@ def test_tables_and_results(run):
     hard = list(read_clips(g / "data_hard" / "sft.parquet"))
     assert hard and all(c.meta["question_type"] == "hard" for c in hard)
     assert json.dumps(res["results"], sort_keys=True) == json.dumps(saved["results"], sort_keys=True)
+    # portability (issue 13): AD-Memo trained on the same curation's unmerged memory, both models' own memory
+    unm = {c.clip_id: c for c in read_clips(g / "data_unmerged" / "sft.parquet")}
+    for c in read_clips(g / "data" / "sft.parquet"):
+        assert [k.memory for k in unm[c.clip_id].keyframes] == c.meta["memory_unmerged"]
+    assert "## Portability" in tables and "| text | AD-Memo trained unmerged (own) |" in tables
+    port = saved["portability"]
+    assert port["sources"] == ["AD-Memo (own)", "AD-Memo trained unmerged (own)"] and port["question"] == "hard"
+    assert port["text_training"]["init"].endswith("sft_none/model") and set(port["rows"]) == {"text"}
 
 
 def test_resume_skips_finished_stages(run):
     out, cfg, res = run
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "general" / "stages").glob("*.done")}
-    assert {"data", "data_nograph", "data_hard", "sft_ours_nograph", "rl_none_dacapo",
-            "eval_sft_ours_hard_ours"} <= {n[:-5] for n in stamps}
+    assert {"data", "data_nograph", "data_hard", "data_unmerged", "sft_ours_nograph", "rl_none_dacapo",
+            "eval_sft_ours_hard_ours", "sft_ours_unmerged", "portability"} <= {n[:-5] for n in stamps}
     again = reproduce(cfg)
     assert {p.name: p.stat().st_mtime_ns for p in (out / "general" / "stages").glob("*.done")} == stamps
     assert json.dumps(again["per_scene"], sort_keys=True) == json.dumps(res["per_scene"], sort_keys=True)

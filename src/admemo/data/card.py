@@ -94,6 +94,8 @@ def _intro(manifest: dict, rig: str) -> str:
     else:
         graph = "without decision graphs (`--no-use-graph`, the paper's ablation)" if manifest.get("use_graph") is False \
             else "through decision graphs"
+        if manifest.get("memory_variant") == "unmerged":
+            graph += ", unmerged (`--no-merge`: each entry's own wording; the merged variant is in `meta_json`)"
         cur = (f"curated by the agentic decision-graph pipeline of the AD-Memo paper (App. D.2; annotator "
                f"`{manifest.get('annotator', '?')}`), memory {graph}; every clip's verified questions (six options; "
                "easy `object` for training, hard `past_anchor` / `multi_hop` for testing) are in `meta_json` "

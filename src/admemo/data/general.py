@@ -7,7 +7,8 @@ tracks, light states, keyframes and their futures (``gen-<seed>-<i>``), is rende
 simulator ground truth, ``openai`` calls an OpenAI-compatible endpoint that looks at the frames).
 Frames: the all-way-stop world's rig (front camera every frame, side cameras ``world.side_frames``
 per keyframe), rendered at the keyframes the simulator set (the curation keeps them). ``--no-curate`` writes the uncurated clips (empty memory / CoT, no MCQ) for inspection;
-``--no-use-graph`` curates without decision graphs (the paper's ablation, App. E "The Necessity of Decision Graph").
+``--no-use-graph`` curates without decision graphs (the paper's ablation, App. E "The Necessity of Decision Graph");
+``--no-merge`` writes the unmerged memory variant as keyframe memory (both variants are in ``meta``).
 
 Sharding, resume, parallel workers, skip counting and the 60/20/20 splits are
 :mod:`admemo.data.builder`'s (as ``data allway``). Skips: ``event_missing:<family>`` (the scene
@@ -61,6 +62,9 @@ class GeneralBuildConfig:
     use_graph: bool = True
     """Build memory through decision graphs (App. D.2); --no-use-graph is the paper's decision-graph ablation
     (memory describes every evidence, no graph; ``curate_clip(use_graph=False)``, ``meta["use_graph"]``)."""
+    merge: bool = True
+    """Keyframe memory is the merged variant (stable names, static facts once; App. D.2's merge step); --no-merge
+    keeps each draft's own wording (the portability experiment's unmerged memory). Both are in ``meta`` either way."""
     world: GeneralWorldConfig = field(default_factory=GeneralWorldConfig)
     """The simulated world (families, speeds, clip length, cameras)."""
 
@@ -101,14 +105,15 @@ def make_clip(seed: int, i: int, cfg: GeneralBuildConfig):
     clip = dataclasses.replace(clip, cameras=cams, meta=dict(clip.meta, frames_per_camera=fpc))
     if cfg.curate:
         from admemo.curation.graph import curate_clip
-        clip = curate_clip(clip, _annotator(cfg), cfg.out / "curation", use_graph=cfg.use_graph)
+        clip = curate_clip(clip, _annotator(cfg), cfg.out / "curation", use_graph=cfg.use_graph, merge=cfg.merge)
     return clip.validate()
 
 
 def _manifest(cfg: GeneralBuildConfig) -> dict:
     return {"frame_size": [cfg.width, cfg.height], "world": dataclasses.asdict(cfg.world), "curated": cfg.curate,
             "annotator": cfg.annotator if cfg.curate else None, "generator": "admemo.sim.general",
-            "use_graph": cfg.use_graph if cfg.curate else None}
+            "use_graph": cfg.use_graph if cfg.curate else None,
+            "memory_variant": ("merged" if cfg.merge else "unmerged") if cfg.curate else None}
 
 
 def recipe(cfg: GeneralBuildConfig) -> builder.Recipe:

@@ -10,6 +10,9 @@ Stages (the all-way reproduction's stage graph and lanes, :mod:`admemo.eval.repr
   CoT-as-memory] on the same memory writing data"): no memory, CoT memory, AD-Memo; AD-Memo trained on
   hard questions; AD-Memo trained on memory curated without the decision graph;
 * Da Capo on AD-Memo and on no memory;
+* portability (presets with ``portability``): AD-Memo SFT on ``data_unmerged`` (the same curation, keyframe memory
+  without the merge step, :func:`admemo.curation.graph.with_memory_variant`), then ``admemo portability`` with
+  both models' own memory (:mod:`admemo.portability.experiment`);
 * eval on the test split's **hard** questions (``EvalConfig.question="hard"``; App. D.2: easy questions
   train, hard ones test), every keyframe, K rollouts with their own memories.
 
@@ -58,6 +61,11 @@ class GeneralPreset:
     """Memory horizon T of training and evaluation."""
     shard_size: int = 50
     """Scenario seeds per build shard (smaller shards keep both build workers busy on small builds)."""
+    portability: dict | None = None
+    """PortabilityConfig overrides of the portability stage (Table 4 analogue, issue 13): AD-Memo trained again on
+    the same curation's unmerged memory (``data_unmerged``), then a text answerer that starts from the No mem. SFT
+    model answers the test split's hard questions without memory, with AD-Memo's own memory and with the
+    unmerged-trained model's own memory (paired CIs per question). None: not run."""
 
 
 GENERAL_PRESETS = {
@@ -141,6 +149,16 @@ def hard_split(src: Path, dst: Path, split: str = "sft") -> dict:
     return {"kept": n, "dropped": dropped}
 
 
+def unmerged_split(src: Path, dst: Path, split: str = "sft") -> dict:
+    """Write ``dst/SPLIT.parquet``: the clips of ``src/SPLIT.parquet`` with their unmerged memory as keyframe memory
+    (:func:`admemo.curation.graph.with_memory_variant`; the same drafts, CoT and questions). Returns the counts."""
+    from admemo.curation.graph import with_memory_variant
+    from admemo.schema.io import read_clips, write_clips
+    n = write_clips(dst / f"{split}.parquet", (with_memory_variant(c, "unmerged") for c in read_clips(src / f"{split}.parquet")))
+    write_json(dst / "unmerged_split.json", {"source": str(src), "split": split, "clips": n})
+    return {"clips": n}
+
+
 def _build(run: GeneralRun, out: Path, use_graph: bool) -> None:
     from admemo.data.general import GeneralBuildConfig, build
     build(GeneralBuildConfig(out=out, clips=run.p.clips, seed=run.seed, workers=run.workers,
@@ -153,9 +171,10 @@ def _stages(run: GeneralRun) -> dict:
     mk_sft = SFTConfig.tiny_preset if tiny else SFTConfig
     mk_rl = RLConfig.tiny_preset if tiny else RLConfig
     stages: dict[str, tuple[list[str], object]] = {}
-    for tag, data in SFT_TAGS.items():
+    sft_tags = {**SFT_TAGS, **({"ours_unmerged": "data_unmerged"} if p.portability is not None else {})}
+    for tag, data in sft_tags.items():
         stages[f"sft_{tag}"] = ([], lambda tag=tag, data=data: train_sft(mk_sft(
-            data=out / data, out=out / f"sft_{tag}", memory_mode=SFT_MODE[tag], seed=run.seed, window=p.window,
+            data=out / data, out=out / f"sft_{tag}", memory_mode=SFT_MODE.get(tag, "ours"), seed=run.seed, window=p.window,
             skip_invalid=run.skip_invalid, **p.sft)))
     for mode in ("ours", "none"):
         tag = f"rl_{mode}_dacapo"
@@ -167,6 +186,12 @@ def _stages(run: GeneralRun) -> dict:
             EvalConfig(model=out / model / "model", data=out / "data", out=out / "eval" / tag, memory_mode=mode,
                        reference_kind=kind, horizon=p.window, question=question, seed=run.seed, name=tag,
                        skip_invalid=run.skip_invalid, **p.eval)))
+    if p.portability is not None:
+        from admemo.portability.experiment import PortabilityConfig
+        stages["portability"] = (["sft_none", "sft_ours", "sft_ours_unmerged"], lambda: PortabilityConfig(
+            data=out / "data", out=out / "portability", window=p.window, memory_model=out / "sft_ours" / "model",
+            unmerged_model=out / "sft_ours_unmerged" / "model", init=out / "sft_none" / "model", seed=run.seed,
+            **{"question": "hard", **p.portability}).run())
     return stages
 
 
@@ -187,11 +212,15 @@ def reproduce_general(preset: str, out: Path, *, seed: int = 0, workers: int = 2
     _stage(out, "data", lambda: _build(run, out / "data", True), times)
     _stage(out, "data_nograph", lambda: _build(run, out / "data_nograph", False), times)
     _stage(out, "data_hard", lambda: hard_split(out / "data", out / "data_hard"), times)
+    pre = ["data", "data_nograph", "data_hard"]
+    if p.portability is not None:
+        _stage(out, "data_unmerged", lambda: unmerged_split(out / "data", out / "data_unmerged"), times)
+        pre.append("data_unmerged")
     stages = _stages(run)
     lane_a = [n for n in LANE_A if n in stages]
     lane_b = [n for n in stages if n not in lane_a]
     run_lanes(out, lane_a, lane_b, stages, lanes)
-    for n in ["data", "data_nograph", "data_hard"] + lane_a + lane_b:
+    for n in pre + lane_a + lane_b:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
     return write_tables(run, times, time.perf_counter() - t0)
 
@@ -295,16 +324,27 @@ def write_tables(run: GeneralRun, times: dict, wall: float) -> dict:
           f"## Easy vs hard questions (overfitting check)\n\n" + "\n".join(ov_lines) +
           f"\n\n## Decision-graph ablation (AD-Memo SFT on memory curated without the decision graph)\n\n{graph_md}\n\n"
           f"{graph_diff}\n\nMemory words per entry (SFT split): with graph {words['graph']:.1f}, "
-          f"without {words['no graph']:.1f}.\n\n## Time per stage (s; {run.lanes} lane(s) in parallel)\n\n" +
+          f"without {words['no graph']:.1f}.\n\n" + _portability_md(out) + f"## Time per stage (s; {run.lanes} lane(s) in parallel)\n\n" +
           "\n".join(f"- {k}: {v:.1f}" for k, v in times.items()) + f"\n- wall time of this call: {wall:.1f}\n")
     (out / "tables.md").write_text(md)
     res = {"results": results, "ci95": cis, "rows": info, "paired_vs_no_memory": paired_res, "per_scene": per_scene,
            "overfit": overfit, "decision_graph": {"paired": paired(out, *GRAPH_PAIR, TABLE3_KEYS, n_boot, seed),
                                                   "memory_words_per_entry": words},
            "stage_seconds": times, "wall_seconds": wall, "preset": run.preset, "test_clips": len(test)}
+    if (out / "portability" / "portability.json").exists():
+        port = json.loads((out / "portability" / "portability.json").read_text())
+        res["portability"] = {k: port[k] for k in ("clips", "question", "sources", "rows", "text_training")}
     write_json(out / "results.json", res)
     print(md)
     return res
+
+
+def _portability_md(out: Path) -> str:
+    f = out / "portability" / "portability.md"
+    if not f.exists():
+        return ""
+    return ("## Portability (Table 4 analogue: a text-only answerer given AD-Memo's own memory, the memory of AD-Memo "
+            "trained on unmerged memory, or none)\n\n" + f.read_text() + "\n")
 
 
 def _fmt_rate(v, ci) -> str:

@@ -1,21 +1,34 @@
-"""The portability experiment (Table 4) on the embedded all-way-stop world: answerers with vs without memory.
+"""The portability experiment (Table 4) on the embedded worlds: answerers with vs without memory.
 
-For every question of the evaluation split, each answerer answers twice: with the memory of the
-clip (the last ``window`` entries, as a VQA prompt shows them) and with none. The unit is the
+For every question of the evaluation split, each answerer answers without memory and once per memory
+source, each time with the clip's last ``window`` entries as a VQA prompt shows them. The unit is the
 question (one per clip); the paired bootstrap over clips (:func:`admemo.metrics.bootstrap.paired_bootstrap`)
-gives the CI of acc(with memory) - acc(without).
+gives the CI of acc(with a source) - acc(without), and of every further source minus the first.
 
-Answerers: ``rule`` (the memory reader, the ceiling; without memory it abstains, so 0) and
-``text`` (a tiny admemo model that sees memory and question only, never a frame). The text
-answerer is trained here on the SFT split (:func:`train_text_answerer`: every question twice,
-once with the reference memory and once without, so one model answers both ways) unless
+Answerers: ``rule`` (the memory reader, the ceiling; without memory it abstains, so 0; left out when
+no question is an all-way arrival question, e.g. on the general world) and ``text`` (a tiny admemo
+model that sees memory and question only, never a frame). The text answerer is trained here on the SFT
+split (:func:`train_text_answerer`: every question once without memory and once with each curated
+memory variant the clips carry, so one model answers every way and has read both wordings) unless
 ``text_model`` names a saved one.
 
-Memory: ``reference`` (the curated memory: what an ideal AD-Memo writer would write) or, with
-``memory_model``, the memory a saved AD-Memo model writes itself in memory-writing mode at each
-keyframe (greedy, :class:`admemo.portability.writer.MemoryWriter`). Departure from the paper: its
-Table 4 uses a GPT-class VLM on real benchmarks with the final frame; here the answerers see no
-frame at all (the embedded question is about arrival order, which one final frame cannot show).
+Memory sources (the first is the table's "with memory"):
+
+* ``reference``: the curated memory (what an ideal AD-Memo writer would write); on decision-graph data
+  (``admemo data general``, whose clips carry both variants) also ``reference, unmerged``: the same
+  curation without its merge step (:func:`admemo.curation.graph.with_memory_variant`);
+* with ``memory_model``: the memory a saved AD-Memo model writes itself in memory-writing mode at each
+  keyframe (greedy, :class:`admemo.portability.writer.MemoryWriter`);
+* with ``unmerged_model``: the same for a model trained on unmerged memory (``data general --no-merge``
+  or ``with_memory_variant``): the paper's "unmerged memory" row.
+
+``question`` picks which verified question of a decision-graph clip is asked (``hard``: the ones that
+need the past, as the general reproduction tests), in both the training and the evaluation split.
+
+Departures from the paper: its Table 4 uses a GPT-class VLM on real benchmarks with the final frame;
+here the answerers see no frame at all (the all-way question is about arrival order, which one final
+frame cannot show; the real-benchmark path is ``admemo memory bench``). The text answerer has been
+trained on both memory wordings (the paper's VLM on neither).
 """
 
 from __future__ import annotations
@@ -25,6 +38,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -32,11 +46,17 @@ from admemo.errors import AdmemoError
 from admemo.portability.answerers import RuleReader, TextAnswerer
 
 
-def clip_memories(clips, spec, memory_model=None, max_new_tokens: int = 64) -> list[list[str | None]]:
-    """Per clip: its memory entries at the VQA step, oldest first (reference, or written by ``memory_model``)."""
+def clip_memories(clips, spec, memory_model=None, max_new_tokens: int = 64,
+                  variant: str | None = None) -> list[list[str | None]]:
+    """Per clip: its memory entries at the VQA step, oldest first: the curated keyframe memory (``variant`` None),
+    the curated ``variant`` ("merged" / "unmerged", :func:`~admemo.curation.graph.with_memory_variant`), or the
+    memory ``memory_model`` writes."""
     from admemo.agent.memory import prompt_memory
     if memory_model is None:
         ref = spec.replace(memory_mode="reference", reference_kind="memory")
+        if variant is not None:
+            from admemo.curation.graph import with_memory_variant
+            clips = [with_memory_variant(c, variant) for c in clips]
         return [prompt_memory(ref, c, len(c.keyframes)) for c in clips]
     from admemo.agent.prompts import ClipFrames
     from admemo.portability.writer import MemoryWriter
@@ -50,14 +70,29 @@ def clip_memories(clips, spec, memory_model=None, max_new_tokens: int = 64) -> l
     return out
 
 
+def answerer_samples(ta: TextAnswerer, clips, ref) -> list[tuple]:
+    """The text answerer's training samples (prompt, target), per clip: with its reference memory (``ref``: a
+    reference-mode spec), without memory, and with each further curated variant it carries (unmerged / merged)."""
+    from admemo.agent.memory import prompt_memory
+    from admemo.agent.prompts import answer_target
+    from admemo.curation.graph import MEMORY_VARIANTS, with_memory_variant
+    samples = []
+    for c in clips:
+        t, q, o = answer_target(c), c.mcq.question, c.mcq.options
+        samples += [(ta.prompt(prompt_memory(ref, c, len(c.keyframes)), q, o), t), (ta.prompt(None, q, o), t)]
+        for v in (with_memory_variant(c, v) for v in MEMORY_VARIANTS if _other_variant(c, v)):
+            samples.append((ta.prompt(prompt_memory(ref, v, len(v.keyframes)), q, o), t))
+    return samples
+
+
 def train_text_answerer(clips, steps: int = 300, window: int = 30, seed: int = 0, tiny: dict | None = None,
                         batch_size: int = 16, lr: float = 2e-3, init: Path | None = None):
     """A tiny admemo model trained on text-only VQA prompts (:meth:`TextAnswerer.prompt`): every question
-    with its reference memory and without; AdamW per-token NLL on ``answer_target`` (the curated
-    rationale + letter), the loop of :func:`admemo.training.learnability.train_vqa`. ``init``: start from
-    this saved model (e.g. a text-pretrained one) instead of a new tiny VLA (``tiny`` is then ignored)."""
-    from admemo.agent.memory import prompt_memory
-    from admemo.agent.prompts import answer_target
+    without memory and with its reference memory, and on clips that carry both curated variants
+    (decision-graph data) once more with the variant its keyframes do not hold, so both wordings are
+    read; AdamW per-token NLL on ``answer_target`` (the curated rationale + letter), the loop of
+    :func:`admemo.training.learnability.train_vqa`. ``init``: start from this saved model (e.g. a
+    text-pretrained one) instead of a new tiny VLA (``tiny`` is then ignored)."""
     from admemo.training.learnability import LearnabilityConfig, _build, train_vqa
     from admemo.training.sft import spec_for
     cfg = LearnabilityConfig(steps=steps, window=window, seed=seed, tiny=dict(tiny or {}), batch_size=batch_size, lr=lr,
@@ -66,33 +101,40 @@ def train_text_answerer(clips, steps: int = 300, window: int = 30, seed: int = 0
     model = _build(cfg, clips)
     ref = spec_for(model, "reference", window, "memory")
     model.agent_spec = spec_for(model, "ours", window)
-    ta = TextAnswerer(model, window)
-    samples = []
-    for c in clips:
-        mem = prompt_memory(ref, c, len(c.keyframes))
-        t = answer_target(c)
-        samples += [(ta.prompt(mem, c.mcq.question, c.mcq.options), t), (ta.prompt(None, c.mcq.question, c.mcq.options), t)]
+    samples = answerer_samples(TextAnswerer(model, window), clips, ref)
     losses = train_vqa(cfg, model, samples)
     return model, losses
+
+
+def _other_variant(clip, variant: str) -> bool:
+    """Does ``clip`` carry curated ``variant`` besides the one its keyframes hold?"""
+    m = clip.meta.get(f"memory_{variant}")
+    return m is not None and len(m) == len(clip.keyframes) and clip.meta.get("memory_variant") != variant
+
+
+def correct_of(answerer, clips, memories) -> tuple[np.ndarray, np.ndarray]:
+    """(C,) 1.0 where ``answerer`` answers clip c's question correctly given ``memories[c]`` (None: no memory), and
+    (C,) 1.0 where its answer failed to decode (counted as wrong)."""
+    ans = answerer.answer_many([(None, m, c.mcq.question, c.mcq.options) for c, m in zip(clips, memories)])
+    correct = np.array([a.index() is not None and a.index() in c.mcq.correct for a, c in zip(ans, clips)], float)
+    return correct, np.array([a.error is not None for a in ans], float)
 
 
 def accuracy_rows(answerer, clips, memories) -> dict[str, np.ndarray]:
     """{"with": (C,) 0/1 correct with memory, "without": (C,) without, and their decode failures}."""
     out = {}
     for name, mems in (("with", memories), ("without", [None] * len(clips))):
-        items = [(None, m, c.mcq.question, c.mcq.options) for c, m in zip(clips, mems)]
-        ans = answerer.answer_many(items)
-        out[name] = np.array([a.index() is not None and a.index() in c.mcq.correct for a, c in zip(ans, clips)], float)
-        out[name + "_failed"] = np.array([a.error is not None for a in ans], float)
+        out[name], out[name + "_failed"] = correct_of(answerer, clips, mems)
     return out
 
 
 @dataclass
 class PortabilityConfig:
-    """``admemo portability``: answerers with vs without AD-Memo memory on the embedded world (paired CIs)."""
+    """``admemo portability``: answerers with vs without memory on an embedded world (paired CIs per question)."""
 
     data: Path = Path("data/allway")
-    """Dataset directory (sft.parquet trains the text answerer; ``split`` is answered)."""
+    """Dataset directory (sft.parquet trains the text answerer; ``split`` is answered): ``admemo data allway`` or
+    ``admemo data general``."""
     out: Path | None = None
     """Write portability.json and portability.md here."""
     split: str = "test"
@@ -101,6 +143,11 @@ class PortabilityConfig:
     """Memory horizon T (entries) shown to the answerers."""
     memory_model: Path | None = None
     """A saved AD-Memo model whose own memory (memory-writing mode) is used; default: the reference memory."""
+    unmerged_model: Path | None = None
+    """A saved AD-Memo model trained on unmerged memory: its own memory is one more source ("unmerged memory")."""
+    question: Optional[str] = None
+    """Decision-graph data: which verified question is asked, in training and evaluation (``easy``, ``hard`` or a
+    kind; clips without one are skipped and counted). None: each clip's ``mcq``."""
     text_model: Path | None = None
     """A saved text answerer; default: train one on the SFT split (``train_steps``)."""
     train_steps: int = 300
@@ -113,15 +160,53 @@ class PortabilityConfig:
     """TinyVLAConfig overrides of a new text answerer, e.g. ``--tiny hidden_size 64 num_layers 2``."""
     max_new_tokens: int = 128
     """Most tokens of a text answer (rationale + letter)."""
+    memory_max_new_tokens: int = 64
+    """Most tokens of a memory entry written by ``memory_model`` / ``unmerged_model``."""
     n_boot: int = 1000
     seed: int = 0
 
     def __post_init__(self):
         from admemo.cli import checks
         checks.at_least(self, 0, "train_steps", "n_boot", "window")
+        checks.at_least(self, 1, "max_new_tokens", "memory_max_new_tokens")
 
     def run(self) -> dict:
         return portability(self)
+
+
+def _questions(clips, which: str | None, where: str) -> tuple[list, int]:
+    """The clips with a question (``which``: select that verified question); and how many were skipped."""
+    from admemo.curation.graph import CurationSkip, select_question
+    kept, skipped = [], 0
+    for c in clips:
+        if which is not None and c.mcq is not None:
+            try:
+                c = select_question(c, which)
+            except CurationSkip:
+                c = None
+        if c is None or c.mcq is None:
+            skipped += 1
+        else:
+            kept.append(c)
+    if not kept:
+        raise AdmemoError(f"{where}: no clips with {'a question' if which is None else f'a verified {which!r} question'}")
+    return kept, skipped
+
+
+def memory_sources(cfg: PortabilityConfig, clips, spec) -> dict[str, list[list[str | None]]]:
+    """{label: per clip the memory entries at the VQA step}, the table's first source first (see the module doc)."""
+    from admemo.models.loading import load_policy
+    out = {}
+    if cfg.memory_model is not None:
+        out["AD-Memo (own)"] = clip_memories(clips, spec, load_policy(cfg.memory_model), cfg.memory_max_new_tokens)
+    else:
+        out["reference"] = clip_memories(clips, spec)
+        if all(_other_variant(c, "unmerged") for c in clips):
+            out["reference, unmerged"] = clip_memories(clips, spec, variant="unmerged")
+    if cfg.unmerged_model is not None:
+        out["AD-Memo trained unmerged (own)"] = clip_memories(clips, spec, load_policy(cfg.unmerged_model),
+                                                             cfg.memory_max_new_tokens)
+    return out
 
 
 def portability(cfg: PortabilityConfig) -> dict:
@@ -133,16 +218,15 @@ def portability(cfg: PortabilityConfig) -> dict:
     from admemo.schema.io import read_clips
     t0 = time.perf_counter()
     path = Path(cfg.data) / f"{cfg.split}.parquet"
-    clips = [c for c in itertools.islice(read_clips(path), cfg.max_clips) if c.mcq is not None]
-    if not clips:
-        raise AdmemoError(f"{path}: no clips with a question")
+    clips, skipped = _questions(itertools.islice(read_clips(path), cfg.max_clips), cfg.question, str(path))
     torch.manual_seed(cfg.seed)
     answerers = {"rule": RuleReader()}
     train_info = None
     if cfg.text_model is not None:
         answerers["text"] = TextAnswerer(load_policy(cfg.text_model), cfg.window, max_new_tokens=cfg.max_new_tokens)
     elif cfg.train_steps > 0:
-        train = list(itertools.islice(read_clips(Path(cfg.data) / "sft.parquet"), cfg.train_clips))
+        tpath = Path(cfg.data) / "sft.parquet"
+        train, _ = _questions(itertools.islice(read_clips(tpath), cfg.train_clips), cfg.question, str(tpath))
         model, losses = train_text_answerer(train, cfg.train_steps, cfg.window, cfg.seed, cfg.tiny, lr=cfg.lr, init=cfg.init)
         answerers["text"] = TextAnswerer(model, cfg.window, max_new_tokens=cfg.max_new_tokens)
         train_info = {"steps": cfg.train_steps, "clips": len(train), "final_loss": float(np.mean(losses[-10:])),
@@ -150,20 +234,33 @@ def portability(cfg: PortabilityConfig) -> dict:
         if cfg.out is not None:
             model.save_pretrained(Path(cfg.out) / "text_answerer")
     spec = AgentSpec.for_bins(16, 8, 5).replace(window=cfg.window)  # only window / memory mode matter here
-    mm = load_policy(cfg.memory_model) if cfg.memory_model is not None else None
-    memories = clip_memories(clips, spec, mm)
+    sources = memory_sources(cfg, clips, spec)
+    labels = list(sources)
     ones = np.ones(len(clips))
-    report = {"clips": len(clips), "memory": str(cfg.memory_model) if mm is not None else "reference", "window": cfg.window,
-              "text_training": train_info, "rows": {}}
+    report = {"clips": len(clips), "skipped_no_question": skipped, "question": cfg.question or "mcq",
+              "memory": str(cfg.memory_model) if cfg.memory_model is not None else "reference", "sources": labels,
+              "window": cfg.window, "text_training": train_info, "rows": {}, "not_applicable": {}}
     for name, a in answerers.items():
-        r = accuracy_rows(a, clips, memories)
-        d = paired_bootstrap((r["with"], ones), (r["without"], ones), cfg.n_boot, cfg.seed)
-        cis = bootstrap_cis({"with": (r["with"], ones), "without": (r["without"], ones)}, cfg.n_boot, cfg.seed)
-        report["rows"][name] = {"acc_with": float(r["with"].mean()), "acc_without": float(r["without"].mean()),
-                                "ci95_with": list(cis["with"]), "ci95_without": list(cis["without"]),
-                                "failed_with": float(r["with_failed"].mean()),
-                                "failed_without": float(r["without_failed"].mean()),
-                                "difference": d.to_dict()}
+        correct = {lab: correct_of(a, clips, mems) for lab, mems in sources.items()}
+        if name == "rule" and all(f.all() for _, f in correct.values()):
+            report["not_applicable"][name] = "no question is an all-way arrival question"
+            continue
+        without, failed_without = correct_of(a, clips, [None] * len(clips))
+        first = correct[labels[0]][0]
+        cis = bootstrap_cis({"without": (without, ones), **{lab: (c, ones) for lab, (c, _) in correct.items()}},
+                            cfg.n_boot, cfg.seed)
+        row = {"acc_with": float(first.mean()), "acc_without": float(without.mean()), "ci95_with": list(cis[labels[0]]),
+               "ci95_without": list(cis["without"]), "failed_with": float(correct[labels[0]][1].mean()),
+               "failed_without": float(failed_without.mean()),
+               "difference": paired_bootstrap((first, ones), (without, ones), cfg.n_boot, cfg.seed).to_dict(),
+               "sources": {}}
+        for lab in labels[1:]:
+            c, f = correct[lab]
+            row["sources"][lab] = {
+                "acc": float(c.mean()), "ci95": list(cis[lab]), "failed": float(f.mean()),
+                "vs_without": paired_bootstrap((c, ones), (without, ones), cfg.n_boot, cfg.seed).to_dict(),
+                "vs_first": paired_bootstrap((c, ones), (first, ones), cfg.n_boot, cfg.seed).to_dict()}
+        report["rows"][name] = row
     report["seconds"] = time.perf_counter() - t0
     report["table"] = table(report)
     if cfg.out is not None:
@@ -174,12 +271,25 @@ def portability(cfg: PortabilityConfig) -> dict:
     return report
 
 
+def _diff(d: dict) -> str:
+    return (f"{100 * d['diff']:+.1f} pp [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]"
+            f"{'' if d['significant'] else ' (no significant difference at this scale)'}")
+
+
 def table(report: dict) -> str:
-    lines = [f"Embedded all-way stop, {report['clips']} questions, memory: {report['memory']} (T = {report['window']})", "",
-             "| answerer | acc. with memory | acc. without | difference (paired 95% CI) |", "|---|---|---|---|"]
+    """portability.md: one line per answerer and memory source; paired differences vs no memory and vs the
+    first source."""
+    labels = report.get("sources") or [report["memory"]]
+    q = report.get("question", "mcq")
+    head = (f"{report['clips']} questions ({'each clip' + chr(39) + 's MCQ' if q == 'mcq' else q + ' questions'}), "
+            f"memory: {', '.join(labels)} (T = {report['window']})")
+    lines = [head, "", f"| answerer | memory | accuracy | vs. no memory (paired 95% CI) | vs. {labels[0]} |",
+             "|---|---|---|---|---|"]
     for name, r in report["rows"].items():
-        d = r["difference"]
-        lines.append(f"| {name} | {100 * r['acc_with']:.1f}% | {100 * r['acc_without']:.1f}% | "
-                     f"{100 * d['diff']:+.1f} pp [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]"
-                     f"{'' if d['significant'] else ' (no significant difference at this scale)'} |")
+        lines.append(f"| {name} | none | {100 * r['acc_without']:.1f}% | | |")
+        lines.append(f"| {name} | {labels[0]} | {100 * r['acc_with']:.1f}% | {_diff(r['difference'])} | |")
+        for lab, x in r.get("sources", {}).items():
+            lines.append(f"| {name} | {lab} | {100 * x['acc']:.1f}% | {_diff(x['vs_without'])} | {_diff(x['vs_first'])} |")
+    for name, why in report.get("not_applicable", {}).items():
+        lines.append(f"\n{name}: not applicable ({why}).")
     return "\n".join(lines)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from admemo.curation.graph import CurationSkip, curate_clip, make_annotator, select_question
+from admemo.curation.graph import CurationSkip, curate_clip, make_annotator, select_question, with_memory_variant
 from admemo.curation.graph import schemas as s
 from admemo.curation.graph.jsonio import check
 from admemo.curation.graph.questions import option_holds
@@ -133,6 +133,21 @@ def test_unmerged_keyframe_memory():
     clip = curate_clip(make_clip(), Counting(), merge=False, question="easy")
     assert [k.memory for k in clip.keyframes] == clip.meta["memory_unmerged"]
     assert clip.meta["memory_merged"] == MERGED and list(clip.meta["questions"]) == ["object"]
+
+
+def test_memory_variant_swap(curated):
+    clip = curated[0]
+    un = with_memory_variant(clip, "unmerged")
+    assert [k.memory for k in un.keyframes] == clip.meta["memory_unmerged"] != MERGED
+    assert [k.cot for k in un.keyframes] == [k.cot for k in clip.keyframes] and un.mcq == clip.mcq
+    assert un.meta["memory_variant"] == "unmerged" and clip.meta["memory_variant"] == "merged"
+    assert [k.memory for k in with_memory_variant(un, "merged").keyframes] == MERGED
+    with pytest.raises(ValueError, match="variant must be one of"):
+        with_memory_variant(clip, "raw")
+    import dataclasses
+    bare = dataclasses.replace(clip, meta={k: v for k, v in clip.meta.items() if k != "memory_unmerged"})
+    with pytest.raises(ValueError, match=f"clip {clip.clip_id!r}: no unmerged memory"):
+        with_memory_variant(bare, "unmerged")
 
 
 def test_lint_failures_are_regenerated(tmp_path):

@@ -7,6 +7,7 @@ Docs: docs/curation-graph.md.
 
 from admemo.curation.allway import CurationSkip
 from admemo.curation.graph.annotators import make_annotator
-from admemo.curation.graph.pipeline import curate_clip, keyframe_plan, select_question
+from admemo.curation.graph.pipeline import MEMORY_VARIANTS, curate_clip, keyframe_plan, select_question, with_memory_variant
 
-__all__ = ["CurationSkip", "curate_clip", "keyframe_plan", "make_annotator", "select_question"]
+__all__ = ["MEMORY_VARIANTS", "CurationSkip", "curate_clip", "keyframe_plan", "make_annotator", "select_question",
+           "with_memory_variant"]

@@ -247,3 +247,23 @@ def select_question(clip: Clip, which: str) -> Clip:
     d = s.QuestionDraft.from_dict(qs[kind])
     meta = dict(clip.meta, question_kind=kind, question_type=s.QUESTION_TYPE[kind])
     return dataclasses.replace(clip, mcq=to_mcq(d), meta=meta)
+
+
+MEMORY_VARIANTS = ("merged", "unmerged")
+"""The two memory variants a curated clip carries (``meta["memory_merged"]`` / ``meta["memory_unmerged"]``)."""
+
+
+def with_memory_variant(clip: Clip, variant: str) -> Clip:
+    """The curated clip with its keyframe memory replaced by ``variant`` ("merged" or "unmerged") of the same
+    curation (``meta["memory_<variant>"]``, one entry per keyframe): the same drafts, CoT, question and futures,
+    so a model trained on either differs only in how memory is worded (the portability experiment's unmerged row).
+    Raises ValueError naming the clip when it does not carry that variant."""
+    if variant not in MEMORY_VARIANTS:
+        raise ValueError(f"memory variant must be one of {MEMORY_VARIANTS}, got {variant!r}")
+    entries = clip.meta.get(f"memory_{variant}")
+    if entries is None or len(entries) != len(clip.keyframes):
+        raise ValueError(f"clip {clip.clip_id!r}: no {variant} memory with one entry per keyframe in its meta "
+                         f"(have {0 if entries is None else len(entries)} for {len(clip.keyframes)} keyframes; "
+                         "only decision-graph curation writes both variants)")
+    kfs = tuple(dataclasses.replace(kf, memory=e) for kf, e in zip(clip.keyframes, entries))
+    return dataclasses.replace(clip, keyframes=kfs, meta=dict(clip.meta, memory_variant=variant)).validate()
