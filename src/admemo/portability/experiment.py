@@ -281,8 +281,8 @@ def table(report: dict) -> str:
     first source."""
     labels = report.get("sources") or [report["memory"]]
     q = report.get("question", "mcq")
-    head = (f"{report['clips']} questions ({'each clip' + chr(39) + 's MCQ' if q == 'mcq' else q + ' questions'}), "
-            f"memory: {', '.join(labels)} (T = {report['window']})")
+    asked = "each clip's MCQ" if q == "mcq" else f"{q} questions"
+    head = f"{report['clips']} questions ({asked}), memory: {', '.join(labels)} (T = {report['window']})"
     lines = [head, "", f"| answerer | memory | accuracy | vs. no memory (paired 95% CI) | vs. {labels[0]} |",
              "|---|---|---|---|---|"]
     for name, r in report["rows"].items():
