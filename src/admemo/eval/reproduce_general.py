@@ -88,7 +88,8 @@ GENERAL_PRESETS = {
 
 # (row name, SFT run, eval memory mode, reference kind, question, data of the SFT run)
 SFT_TAGS = {"none": "data", "cot": "data", "ours": "data", "ours_hard": "data_hard", "ours_nograph": "data_nograph"}
-SFT_MODE = {"none": "none", "cot": "cot", "ours": "ours", "ours_hard": "ours", "ours_nograph": "ours"}
+SFT_MODE = {"none": "none", "cot": "cot", "ours": "ours", "ours_hard": "ours", "ours_nograph": "ours",
+            "ours_unmerged": "ours"}
 TABLE3_ROWS = {  # row -> (eval tag, model run, memory mode, reference kind, question)
     "No mem. (SFT only)": ("sft_none_none", "sft_none", "none", "memory", "hard"),
     "CoT mem. (SFT only)": ("sft_cot_cot", "sft_cot", "cot", "memory", "hard"),
@@ -174,7 +175,7 @@ def _stages(run: GeneralRun) -> dict:
     sft_tags = {**SFT_TAGS, **({"ours_unmerged": "data_unmerged"} if p.portability is not None else {})}
     for tag, data in sft_tags.items():
         stages[f"sft_{tag}"] = ([], lambda tag=tag, data=data: train_sft(mk_sft(
-            data=out / data, out=out / f"sft_{tag}", memory_mode=SFT_MODE.get(tag, "ours"), seed=run.seed, window=p.window,
+            data=out / data, out=out / f"sft_{tag}", memory_mode=SFT_MODE[tag], seed=run.seed, window=p.window,
             skip_invalid=run.skip_invalid, **p.sft)))
     for mode in ("ours", "none"):
         tag = f"rl_{mode}_dacapo"

@@ -120,14 +120,6 @@ def correct_of(answerer, clips, memories) -> tuple[np.ndarray, np.ndarray]:
     return correct, np.array([a.error is not None for a in ans], float)
 
 
-def accuracy_rows(answerer, clips, memories) -> dict[str, np.ndarray]:
-    """{"with": (C,) 0/1 correct with memory, "without": (C,) without, and their decode failures}."""
-    out = {}
-    for name, mems in (("with", memories), ("without", [None] * len(clips))):
-        out[name], out[name + "_failed"] = correct_of(answerer, clips, mems)
-    return out
-
-
 @dataclass
 class PortabilityConfig:
     """``admemo portability``: answerers with vs without memory on an embedded world (paired CIs per question)."""
