@@ -58,3 +58,15 @@ def test_hf_sample_score_save_load(tmp_path, tiny_data):
     clip = next(read_clips(tiny_data / "test.parquet"))
     res = run_rollouts(m, spec_for(m, "ours", 4), [clip], 2, max_new_tokens=3)
     assert len(res.records) == 2 * len(clip.keyframes) + 2
+
+
+def test_hf_sequence_length_is_the_scoring_pass_length():
+    from admemo.models.base import PromptInput
+    m = tiny_qwen2vl()
+    for shape, n in (((64, 128), 2), ((90, 60), 1), ((64, 128), 0)):
+        img = np.full((n, *shape, 3), 90, np.uint8) if n else None
+        p = PromptInput("<|image|>" * n + " Memory: Drive.", img, None)
+        resp = m.encode_response("The left car stays still.")
+        assert m.sequence_length(p, resp) == m._inputs([p], [resp])["input_ids"].shape[1]
+    with pytest.raises(ValueError, match="placeholders"):
+        m.sequence_length(PromptInput("<|image|> Drive.", np.zeros((2, 64, 128, 3), np.uint8)), [1])

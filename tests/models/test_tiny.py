@@ -34,6 +34,27 @@ def test_generate_logps_match_score(tiny_model_factory, tiny_data):
         np.testing.assert_allclose(lp[b][mask[b]].detach().numpy(), o.logps, atol=1e-4)
 
 
+def test_score_rows_are_independent_of_the_batch_padding(tiny_model_factory, tiny_data):
+    """Right-padded unmasked pass == each row alone with no padding (its plain causal forward), for rows of very
+    different lengths; a response token that happens to be the image token stays an ordinary token."""
+    m = tiny_model_factory()
+    clip = next(read_clips(tiny_data / "sft.parquet"))
+    s = clip_samples(spec_for(m, "ours", 30), clip)
+    s = [s[0], s[-1], s[len(s) // 2]]  # first keyframe (no memory), the VQA sample, a middle one
+    r = [m.encode_response(x.target) for x in s]
+    r[2] = r[2][:3] + [m.image_id] + r[2][3:]
+    assert len({m.sequence_length(x.prompt, t) for x, t in zip(s, r)}) == 3
+    lp, mask = m.score([x.prompt for x in s], r)
+    assert mask.sum(1).tolist() == [len(t) for t in r]
+    for b, (x, t) in enumerate(zip(s, r)):
+        ids = torch.tensor(m._prompt_ids(x.prompt.text) + t)[None]
+        assert ids.shape[1] == m.sequence_length(x.prompt, t)
+        emb = m._embed(ids, m._images([x.prompt]), [ids.shape[1] - len(t)])
+        logits = m.lm(inputs_embeds=emb).logits[0, -len(t) - 1:-1]
+        alone = torch.log_softmax(logits, -1).gather(1, torch.tensor(t)[:, None])[:, 0]
+        torch.testing.assert_close(lp[b][mask[b]], alone, rtol=1e-4, atol=1e-5)
+
+
 def test_save_load_roundtrip(tiny_model_factory, tiny_data, tmp_path):
     m = tiny_model_factory()
     s = _samples(m, tiny_data)

@@ -1,4 +1,4 @@
-"""SFT samples: the cheap length key and length-sorted micro-batches (issue 10 item 8)."""
+"""SFT samples and length-sorted micro-batches (issue 10 item 8)."""
 
 import numpy as np
 import pytest
@@ -6,8 +6,8 @@ import torch
 
 from admemo.agent.prompts import ClipFrames
 from admemo.schema.io import read_clips
-from admemo.training.samples import clip_samples, count_samples, sample_lengths
-from admemo.training.sft import SFTConfig, build_model, data_cameras, micro_split, spec_for, train_sft
+from admemo.training.samples import clip_samples, count_samples
+from admemo.training.sft import SFTConfig, build_model, data_cameras, micro_split, rehearsal, spec_for, step_parts, train_sft
 
 SMALL = dict(hidden_size=32, num_layers=2, num_heads=2, intermediate_size=64)
 
@@ -23,20 +23,39 @@ def test_micro_split_keeps_every_sample_and_groups_similar_lengths():
     assert micro_split([], [], 4) == []
 
 
-def test_sample_lengths_follow_the_real_token_lengths(tiny_data):
+def test_micro_split_pads_least_of_all_cuts_of_the_sorted_samples():
+    """Against brute force over every cut of the sorted lengths into at most k parts."""
+    import itertools
+    rng = np.random.default_rng(1)
+    for _ in range(150):
+        n, k = int(rng.integers(1, 9)), int(rng.integers(2, 6))
+        lengths = list(rng.integers(1, 30, n))
+        parts = micro_split(list(range(n)), lengths, k)
+        assert sorted(i for p in parts for i in p) == list(range(n)) and len(parts) <= k
+        srt = sorted(lengths, reverse=True)
+        best = min(sum((b[t + 1] - b[t]) * srt[b[t]] for t in range(len(b) - 1))
+                   for m in range(1, k + 1) for cuts in itertools.combinations(range(1, n), m - 1)
+                   for b in [[0, *cuts, n]])
+        assert sum(len(p) * max(lengths[i] for i in p) for p in parts) == best
+    assert micro_split(list(range(6)), [5] * 6, 4) == [list(range(6))]  # equal lengths: one pass is as good
+
+
+def test_step_parts_group_the_batch_and_its_rehearsal_by_exact_length(tiny_data):
     clips = list(read_clips(tiny_data / "sft.parquet"))[:3]
-    cfg = SFTConfig.tiny_preset(tiny=SMALL)
+    cfg = SFTConfig.tiny_preset(tiny=SMALL, text_vqa=4, window=30)
     model = build_model(cfg, clips)
     cams, fpc = data_cameras(clips[0])
     spec = spec_for(model, "ours", 30).replace(cameras=list(cams), frames_per_camera=list(fpc))
-    key, real = [], []
-    for c in clips:
-        key += sample_lengths(spec, c)
-        real += [len(model.codec.encode(s.prompt.text)) + len(model.encode_response(s.target))
-                 for s in clip_samples(spec, c, frames=ClipFrames(c))]
-        assert len(sample_lengths(spec, c)) == count_samples(spec, c)
-    rank = lambda x: np.argsort(np.argsort(x))
-    assert np.corrcoef(rank(key), rank(real))[0, 1] > 0.9
+    samples = [s for c in clips for s in clip_samples(spec, c, frames=ClipFrames(c))] + rehearsal(model, cfg, 0)
+    parts, targets = step_parts(model, samples, 4)
+    assert len(parts) == 4 and sorted(id(s) for p in parts for s in p) == sorted(id(s) for s in samples)
+    assert {s.kind for p in parts for s in p} >= {"driving", "vqa", "text_vqa"}
+    lens = [[len(model._prompt_ids(s.prompt.text)) + len(t) for s, t in zip(p, tp)] for p, tp in zip(parts, targets)]
+    for p, tp in zip(parts, targets):
+        assert [model.encode_response(s.target) for s in p] == tp
+    assert all(min(a) >= max(b) for a, b in zip(lens, lens[1:]))  # longest first, no overlap
+    one, t1 = step_parts(model, samples, 1)
+    assert one == [samples] and t1 == [[model.encode_response(s.target) for s in samples]]
 
 
 @pytest.mark.slow
@@ -87,7 +106,7 @@ def test_counts_and_lengths_follow_the_samples_with_perception(tiny_data, kw):
     model, spec, clips = _spec_and_clips(tiny_data)
     for c in clips:
         s = clip_samples(spec, c, frames=ClipFrames(c), **kw)
-        assert len(s) == count_samples(spec, c, **kw) == len(sample_lengths(spec, c, **kw))
+        assert len(s) == count_samples(spec, c, **kw)
         if kw.get("task") != "perception":
             perc = [x for x in s if x.kind == "perception"]
             assert len(perc) == len(c.keyframes) and all(x.weight == 0.5 for x in perc)

@@ -62,6 +62,12 @@ class Policy(ABC, torch.nn.Module):
               ) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-token log-probs (B, Lr) of ``responses`` (with grad) and their mask (B, Lr)."""
 
+    @abstractmethod
+    def sequence_length(self, prompt: PromptInput, response: list[int]) -> int:
+        """Positions one ``score`` pass gives the pair: prompt tokens (visual tokens included) + ``len(response)``.
+
+        SFT sorts a step's samples into micro-batches by it (less padding; the update is the same)."""
+
     def forward(self, prompts: list[PromptInput], responses: list[list[int]], temperature: float = 1.0):
         """``score`` as the module's forward, so DDP/FSDP wrappers synchronise its gradients."""
         return self.score(prompts, responses, temperature)

@@ -47,7 +47,7 @@ def perception_sample(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, w
 
 def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
                  frames: ClipFrames | None = None, perception: float = 0.0, task: str = "agent") -> list[SFTSample]:
-    """The SFT samples of a clip, in a fixed order (:func:`count_samples` and :func:`sample_lengths` follow it).
+    """The SFT samples of a clip, in a fixed order (:func:`count_samples` follows it).
 
     ``task="agent"``: eq. 2's samples, plus a perception sample per keyframe when ``perception`` > 0;
     ``task="perception"``: one perception sample per keyframe (weight 1) and nothing else."""
@@ -80,30 +80,6 @@ def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0
         return n
     per_kf = 1 + int(c1 > 0 and spec.memory_mode in ("ours", "reference")) + int(perception > 0)
     return n * per_kf + int(clip.mcq is not None and c2 > 0)
-
-
-def sample_lengths(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0, perception: float = 0.0,
-                   task: str = "agent") -> list[int]:
-    """A cheap length key (characters of memory + question + target text; no prompts built, no frames
-    decoded) of each of ``clip_samples(...)``'s samples, in the same order, for length-sorted micro-batches.
-    The fixed parts of a prompt (frames, history, instructions) are the same for every sample of a kind."""
-    if task == "perception":
-        return [len(memwrite_target(clip, k)) for k in range(len(clip.keyframes))]
-    writes_memory = spec.memory_mode in ("ours", "reference")
-    out = []
-    for k in range(len(clip.keyframes)):
-        mem = sum(len(e or "") + 10 for e in prompt_memory(spec, clip, k))
-        n = mem + len(driving_target(spec, clip, k, None if writes_memory else ""))
-        out.append(n)
-        if c1 > 0 and writes_memory:
-            out.append(mem + len(memwrite_target(clip, k)))
-        if perception > 0:
-            out.append(len(memwrite_target(clip, k)))
-    if clip.mcq is not None and c2 > 0:
-        q = clip.mcq
-        mem = sum(len(e or "") + 10 for e in prompt_memory(spec, clip, len(clip.keyframes)))
-        out.append(mem + len(q.question) + sum(len(o) + 4 for o in q.options) + len(answer_target(clip)))
-    return out
 
 
 def corpus(spec_modes: list[AgentSpec], clips: list[Clip]) -> Iterator[str]:

@@ -39,7 +39,7 @@ from admemo.schema.clip import FRAMES_PER_KEYFRAME
 from admemo.schema.io import SkipReport, read_clips
 from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
                                     seed_everything, set_rng_state)
-from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples, sample_lengths
+from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples
 
 log = logging.getLogger(__name__)
 
@@ -103,11 +103,11 @@ class SFTConfig:
     c2: float = 10.0
     """VQA weight."""
     micro_batches: int = 1
-    """Forward each batch in this many micro-batches of samples of similar length (the batch sorted by a cheap
-    length key, cut into equal parts), each with its own padding; gradients add up before the one optimiser
-    step and the loss is normalised by the whole batch's token count, so the update is the one of a single
-    pass (up to float rounding): only the padding goes. On the embedded world's SFT data a random batch of 32
-    carries ~2.1x as many (padded) tokens as real ones (benchmarks/bench_padding.py). Unlike transformers'
+    """Forward passes per optimiser step: the step's samples (the batch and its ``text_vqa`` rehearsal) sorted by
+    their exact length (``Policy.sequence_length``) and cut into this many equal parts, each with its own
+    padding; gradients add up before the one optimiser step and the loss is normalised by the whole batch's
+    token count, so the update is the one of a single pass (up to float rounding): only the padding goes
+    (benchmarks/bench_padding.py measures the padding and the step time side by side). Unlike transformers'
     ``group_by_length`` it does not change which samples share a batch: sorting whole batches by length
     grouped samples of one kind of behaviour together and made driving worse (measured: Avg. ADE 4.32 vs
     1.93 m, paired difference +2.39 m [+1.64, +3.06], no memory, quick data; docs/design.md 8c)."""
@@ -226,12 +226,40 @@ def data_cameras(clip, cameras: tuple[str, ...] | None = None,
 
 
 def micro_split(samples: list, lengths: list[int] | None, k: int) -> list[list]:
-    """``samples`` sorted by ``lengths`` (longest first) and cut into ``k`` near-equal micro-batches; one part
-    (the samples as given) when ``k`` is 1 or there are no lengths."""
+    """``samples`` sorted by ``lengths`` (longest first) and cut into at most ``k`` micro-batches of consecutive
+    samples so that the padded positions, sum over parts of (samples x longest length), are fewest (an exact
+    dynamic programme over the cut points; of equally good cuts the one with fewer parts). One part (the samples
+    as given) when ``k`` is 1 or there are no lengths."""
     if k <= 1 or lengths is None or len(samples) <= 1:
         return [samples] if samples else []
     idx = np.argsort(-np.asarray(lengths), kind="stable")
-    return [[samples[i] for i in part] for part in np.array_split(idx, min(k, len(samples))) if len(part)]
+    ln = np.asarray(lengths, dtype=np.int64)[idx]
+    n, k = len(idx), min(k, len(idx))
+    # cost[j][i]: fewest padded positions of the first i samples in j parts; a part starting at s costs (i - s) * ln[s]
+    cost = np.full((k + 1, n + 1), np.iinfo(np.int64).max // 4, dtype=np.int64)
+    cost[0, 0] = 0
+    cut = np.zeros((k + 1, n + 1), dtype=np.int64)
+    for j in range(1, k + 1):
+        for i in range(j, n + 1):
+            s = np.arange(j - 1, i)
+            c = cost[j - 1, s] + (i - s) * ln[s]
+            cut[j, i], cost[j, i] = s[int(np.argmin(c))], c.min()
+    j = min(range(1, k + 1), key=lambda q: (cost[q, n], q))
+    bounds, i = [], n
+    while j > 0:
+        bounds.append((int(cut[j, i]), i))
+        i, j = int(cut[j, i]), j - 1
+    return [[samples[q] for q in idx[a:b]] for a, b in reversed(bounds)]
+
+
+def step_parts(model, samples: list[SFTSample], k: int) -> tuple[list[list[SFTSample]], list[list[list[int]]]]:
+    """One optimiser step's forward passes: ``samples`` cut by :func:`micro_split` into ``k`` micro-batches by
+    their exact length (``model.sequence_length``: prompt positions, visual tokens included, + target tokens),
+    and each part's target token ids (encoded once per step)."""
+    targets = [model.encode_response(s.target) for s in samples]
+    lengths = [model.sequence_length(s.prompt, t) for s, t in zip(samples, targets)] if k > 1 else None
+    parts = micro_split(list(range(len(samples))), lengths, k)
+    return [[samples[i] for i in p] for p in parts], [[targets[i] for i in p] for p in parts]
 
 
 def rehearsal(model, cfg: SFTConfig, step: int) -> list[SFTSample]:
@@ -318,9 +346,6 @@ def train_sft(cfg: SFTConfig) -> Path:
     frames = [ClipFrames(c) for c in clips]
     sample_kw = dict(c1=cfg.c1, c2=cfg.c2, perception=cfg.perception, task=cfg.task)
     index = [(ci, si) for ci, c in enumerate(clips) for si in range(count_samples(spec, c, **sample_kw))]
-    lengths = [n for c in clips for n in sample_lengths(spec, c, **sample_kw)] if cfg.micro_batches > 1 else None
-    if lengths is not None and len(lengths) != len(index):
-        raise AssertionError(f"sample_lengths gave {len(lengths)} lengths for {len(index)} samples")
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
     total = int(np.ceil(cfg.epochs * steps_per_epoch)) if cfg.max_steps is None else min(cfg.max_steps, int(np.ceil(cfg.epochs * steps_per_epoch)))
     opt = torch.optim.AdamW([{"params": model.vision_parameters(), "lr": cfg.lr_vision},
@@ -365,12 +390,10 @@ def train_sft(cfg: SFTConfig) -> Path:
             batch = dropped_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
                                    [frames[index[i][0]] for i in chosen])
         extra = rehearsal(model, cfg, step)
-        # micro-batches of similar length and the rehearsal samples go through their own forward passes (own
-        # padding); gradients add up before the one optimiser step, the loss is normalised by the batch's tokens
-        parts = micro_split(batch[rank::world], None if lengths is None else [lengths[i] for i in chosen[rank::world]],
-                            cfg.micro_batches) + ([extra[rank::world]] if extra[rank::world] else [])
+        # this rank's samples (batch and rehearsal) in micro-batches of similar length, each its own forward pass
+        # (own padding); gradients add up before the one optimiser step, the loss is normalised by the batch's tokens
+        parts, targets = step_parts(model, batch[rank::world] + extra[rank::world], cfg.micro_batches)
         local = [s for p in parts for s in p]
-        targets = [[model.encode_response(s.target) for s in part] for part in parts]  # once per step
         ntok_local = torch.tensor(float(sum(len(t) for tp in targets for t in tp)), device=dev)
         ntok = ntok_local.clone()
         if world > 1:

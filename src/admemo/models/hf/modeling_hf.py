@@ -133,6 +133,18 @@ class HFVLA(Policy):
             out["image_grid_thw"] = torch.cat(grids).to(dev)
         return out
 
+    def sequence_length(self, prompt, response) -> int:
+        """Text tokens + per frame ``vision_start`` + its image-pad tokens + ``vision_end`` (the image processor's
+        patch count for the frame's size / merge_size**2, as ``_inputs`` expands it) + ``len(response)``."""
+        parts = prompt.text.split(IMAGE)
+        n_img = len(parts) - 1
+        frames = [] if prompt.images is None else list(np.asarray(prompt.images))
+        if n_img != len(frames):
+            raise ValueError(f"prompt has {n_img} image placeholders for {len(frames)} frames")
+        vis = sum(int(self.image_processor.get_number_of_image_patches(f.shape[0], f.shape[1], {})) // self.merge ** 2 + 2
+                  for f in frames)
+        return len(self.encode_response("".join(parts))) + vis + len(response)
+
     # -- sampling and scoring -----------------------------------------------------------------
     @torch.no_grad()
     def generate(self, prompts, temperature=TEMPERATURE, top_p=TOP_P, max_new_tokens=MAX_NEW_TOKENS, stop_text=(), generator=None):

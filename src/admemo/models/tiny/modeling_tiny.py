@@ -144,16 +144,15 @@ class TinyVLA(PreTrainedModel, Policy):
             out.append(cache[key])
         return out
 
-    def _embed(self, ids: torch.Tensor, visual: list[torch.Tensor | None], resp_lens: list[int] | None = None) -> torch.Tensor:
+    def _embed(self, ids: torch.Tensor, visual: list[torch.Tensor | None], prompt_lens: list[int] | None = None) -> torch.Tensor:
         """Token embeddings with the prompt's image positions replaced by visual tokens.
 
-        ``resp_lens``: the last resp_lens[b] positions of row b are a response (an image token a model
-        generated there is an ordinary token)."""
+        ``prompt_lens``: row b's prompt is its first prompt_lens[b] positions (right padding; an image token a
+        model generated in the response after it is an ordinary token). None: every position is prompt."""
         emb = self.lm.get_input_embeddings()(ids)
         is_img = ids == self.image_id
-        if resp_lens is not None:
-            L = ids.shape[1]
-            is_img &= torch.arange(L, device=ids.device)[None] < (L - torch.tensor(resp_lens, device=ids.device))[:, None]
+        if prompt_lens is not None:
+            is_img &= torch.arange(ids.shape[1], device=ids.device)[None] < torch.tensor(prompt_lens, device=ids.device)[:, None]
         if is_img.any():
             rows = []
             for b, v in enumerate(visual):
@@ -204,18 +203,35 @@ class TinyVLA(PreTrainedModel, Policy):
         return [Sample(t, l, self.codec.decode(t)) for t, l in zip(toks, lps)]
 
     # -- scoring (training) -------------------------------------------------------------------
+    def sequence_length(self, prompt: PromptInput, response: list[int]) -> int:
+        return len(self._prompt_ids(prompt.text)) + len(response)
+
     def score(self, prompts, responses, temperature=1.0):
-        seqs = [self._prompt_ids(p.text) + list(r) for p, r in zip(prompts, responses)]
-        ids, mask = self._left_pad(seqs)
-        emb = self._embed(ids, self._images(prompts), [len(r) for r in responses])
-        pos = (mask.cumsum(1) - 1).clamp(min=0)
-        Lr = max(len(r) for r in responses)
-        # responses are right-aligned (left padding): only the last Lr + 1 positions need logits
-        logits = self.lm(inputs_embeds=emb, attention_mask=mask, position_ids=pos, logits_to_keep=Lr + 1).logits[:, :-1]
-        logp = torch.log_softmax(logits.float() / temperature, -1).gather(2, ids[:, -Lr:, None])[..., 0]
-        rmask = torch.zeros((len(seqs), Lr), dtype=torch.bool, device=ids.device)
-        for i, r in enumerate(responses):
+        """Per-token log-probs (B, Lr) of the responses, right-aligned as ``Policy.score`` gives them.
+
+        The pass itself is right-padded with no attention mask: causal attention never lets a real position
+        see the padding after it, and positions start at 0 in every row, so each row's log-probs are those of
+        the row alone (as with left padding and a mask), while attention takes the fused causal kernel
+        (``benchmarks/bench_padding.py``). Logits are taken only at the positions that predict a response token."""
+        prompt_ids = [self._prompt_ids(p.text) for p in prompts]
+        lens = [len(a) + len(r) for a, r in zip(prompt_ids, responses)]
+        B, L, Lr = len(prompts), max(lens), max(len(r) for r in responses)
+        ids = torch.full((B, L), self.codec.pad_id, dtype=torch.long)
+        at = torch.zeros((B, Lr), dtype=torch.long)  # position whose output predicts response token j (right-aligned)
+        rmask = torch.zeros((B, Lr), dtype=torch.bool)
+        for i, (a, r) in enumerate(zip(prompt_ids, responses)):
+            ids[i, :lens[i]] = torch.tensor(a + list(r))
+            at[i, Lr - len(r):] = torch.arange(len(a) - 1, lens[i] - 1)
             rmask[i, Lr - len(r):] = True
+        dev = self.lm.device
+        ids, at, rmask = ids.to(dev), at.to(dev), rmask.to(dev)
+        emb = self._embed(ids, self._images(prompts), [len(a) for a in prompt_ids])
+        pos = torch.arange(L, device=dev)[None].expand(B, L)
+        hidden = self.lm.model(inputs_embeds=emb, position_ids=pos).last_hidden_state
+        hidden = hidden.gather(1, at[..., None].expand(B, Lr, hidden.shape[-1]))
+        logits = self.lm.lm_head(hidden)
+        target = ids.gather(1, (at + 1) * rmask)  # the response tokens (position 0's token where masked)
+        logp = torch.log_softmax(logits.float() / temperature, -1).gather(2, target[..., None])[..., 0]
         return logp, rmask
 
     # -- persistence --------------------------------------------------------------------------
