@@ -93,7 +93,11 @@ def test_a_failing_lane_is_reported_in_one_line(tmp_path, capfd):
 
 def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
     from admemo.eval.reproduce import PRESETS, preset_of
-    p = preset_of(ReproduceConfig(out=tmp_path, preset="standard", response_order="cot-traj-mem"))
-    assert p.sft == {**PRESETS["standard"].sft, "response_order": "cot-traj-mem"} and p.rl == PRESETS["standard"].rl
-    assert preset_of(ReproduceConfig(out=tmp_path, preset="standard")) == PRESETS["standard"]  # presets: the paper's order
-    assert "response_order" not in PRESETS["standard"].sft
+    p = preset_of(ReproduceConfig(out=tmp_path, preset="quick", response_order="cot-traj-mem"))
+    assert p.sft == {**PRESETS["quick"].sft, "response_order": "cot-traj-mem"} and p.rl == PRESETS["quick"].rl
+    assert preset_of(ReproduceConfig(out=tmp_path, preset="quick")) == PRESETS["quick"]  # quick: the paper's order
+    assert "response_order" not in PRESETS["quick"].sft
+    # standard: the entry after the trajectory (docs/design.md 8g); the option sets the paper's order back
+    assert PRESETS["standard"].sft["response_order"] == "cot-traj-mem"
+    back = preset_of(ReproduceConfig(out=tmp_path, preset="standard", response_order="cot-mem-traj"))
+    assert back.sft == {**PRESETS["standard"].sft, "response_order": "cot-mem-traj"}

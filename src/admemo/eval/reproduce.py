@@ -100,11 +100,15 @@ PRESETS = {
                     horizons=(2, 8, 20), horizon_clips=4, window=20,
                     learnability=dict(steps=80, batch_size=8, max_new_tokens=96, eval_clips=20),
                     closed_loop=dict(max_clips=6, bootstrap=500, max_new_tokens=48)),
-    # CPU, 2 cores: measured 3031 s (+ 84 s install) from a fresh clone on 2026-12-17 (README), C1 and C3 with paired
-    # CIs excluding 0. Text pretraining first (admemo train text, half of each batch memory writing), the perception
-    # warm-up, then
-    # the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and portability.
-    "standard": Preset(clips=300, sft=dict(epochs=3.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
+    # CPU, 2 cores: text pretraining first (admemo train text, half of each batch memory writing), the perception
+    # warm-up, then the same rows on 300 clips, the learnability check from the pretrained model, the closed loop and
+    # portability. SFT (since 2026-12-21, docs/design.md 8g): 6 epochs per row, the memory entry written after the
+    # trajectory and eq. 2's memory-writing samples at c1 = 1 (the paper's all-way setting has c1 = 0 and the entry
+    # before the trajectory): measured by hand over three SFT seeds, AD-Memo then drives better than no memory and
+    # answers better (C2 and C1 after SFT); at 3 epochs, the paper's order and c1 = 0 (this preset until then, 3031 s
+    # from a fresh clone on 2026-12-17) memory drove worse.
+    "standard": Preset(clips=300, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4, c1=1.0,
+                                           response_order="cot-traj-mem"),
                        rl=dict(steps=10, clips_per_step=6, k=6),
                        eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=64, bootstrap=1000),
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
@@ -166,13 +170,12 @@ class ReproduceConfig:
     SFT run per row from the same initial model (batch order and sampling change) and its eval; tables.md then gets
     "SFT over seeds" (per-seed values, seed-pooled paired comparison). The paired clip bootstrap of one training run
     per row does not cover training-seed variance, which at this scale is as large as the row differences
-    (measured, docs/design.md 8e). About 16 min per seed on 2 cores (standard), so no preset turns it on."""
+    (measured, docs/design.md 8e). About 30 min per seed on 2 cores (standard, 6 epochs), so no preset turns it on."""
     response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
     """Order of the driving response of every all-way-stop SFT row (and so of their RL rows; ``SFTConfig.response_order``;
-    the general-driving part keeps its preset's). None: the preset's, which is the paper's (CoT, memory entry,
-    trajectory) in every preset. ``cot-traj-mem`` writes the
-    entry after the trajectory (not in the paper): measured by hand at standard scale, it removed most of the memory
-    rows' stop gap (docs/design.md 8f); the presets keep the paper's order until a fresh-clone run confirms it."""
+    the general-driving part keeps its preset's). None: the preset's: the paper's (CoT, memory entry, trajectory) in
+    quick and full, ``cot-traj-mem`` (the entry after the trajectory, not in the paper) in standard, where, measured by
+    hand, it removed most of the memory rows' stop gap (docs/design.md 8f, 8g). ``cot-mem-traj`` sets the paper's back."""
     vqa_lams: tuple[float, ...] = ()
     """lambda_VQA values of the App. ablation (besides the RL config's own, 0.5): AD-Memo's Da Capo row trained
     again with each (same seed, SFT model and steps); tables.md then gets "lambda_VQA ablation" (one row per value,
@@ -406,13 +409,12 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    # two lanes of about equal work (measured stage times of the quick preset, 2026-12-16): the AD-Memo and
-    # no-memory chains, the memory-use check, GRPO and portability in one; the learnability check, the CoT chain,
-    # Capo and the closed loop in the other; the optional extra RL runs alternate between them
+    # two lanes of about equal work: the AD-Memo chain (its SFT is the longest stage: memory-writing samples at
+    # c1 > 0 double its samples), the memory-use check, GRPO and portability in one; the learnability check, the
+    # no-memory and CoT chains, Capo and the closed loop in the other; the optional extra RL runs alternate
     lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
-                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "sft_none", "eval_sft_none_none", "rl_none_dacapo", "eval_rl_none_dacapo",
-                          "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"] + [f"eval_horizon_ours_T{T}" for T in p.horizons]
-              + ["portability"] if n in stages]
+                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"]
+              + [f"eval_horizon_ours_T{T}" for T in p.horizons] + ["portability"] if n in stages]
     extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
     extra_names = {n for pair in extras for n in pair}
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in extra_names] + \
