@@ -409,12 +409,15 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    # two lanes of about equal work: the AD-Memo chain (its SFT is the longest stage: memory-writing samples at
-    # c1 > 0 double its samples), the memory-use check, GRPO and portability in one; the learnability check, the
-    # no-memory and CoT chains, Capo and the closed loop in the other; the optional extra RL runs alternate
+    # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21: lane a 2567 s, lane b
+    # 3609 s; with Capo + const. scaling and the CoT horizon sweep moved to a, 3095 / 3081 s): the AD-Memo chain (its SFT is the longest stage, 1136 s: memory-writing
+    # samples at c1 > 0 double its samples), the memory-use check, GRPO, Capo + const. scaling, both memory-horizon
+    # sweeps and portability in one; the learnability check, the no-memory and CoT chains, Capo and the closed loop
+    # in the other; the optional extra RL runs alternate. A lane does not change a stage's result (one thread each).
     lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
-                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj"]
-              + [f"eval_horizon_ours_T{T}" for T in p.horizons] + ["portability"] if n in stages]
+                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj",
+                          "rl_ours_capo_const", "eval_rl_ours_capo_const"]
+              + [f"eval_horizon_{m}_T{T}" for m in ("ours", "cot") for T in p.horizons] + ["portability"] if n in stages]
     extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
     extra_names = {n for pair in extras for n in pair}
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in extra_names] + \
