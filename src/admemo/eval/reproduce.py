@@ -170,7 +170,8 @@ class ReproduceConfig:
     SFT run per row from the same initial model (batch order and sampling change) and its eval; tables.md then gets
     "SFT over seeds" (per-seed values, seed-pooled paired comparison). The paired clip bootstrap of one training run
     per row does not cover training-seed variance, which at this scale is as large as the row differences
-    (measured, docs/design.md 8e). About 30 min per seed on 2 cores (standard, 6 epochs), so no preset turns it on."""
+    (measured, docs/design.md 8e). About 28 min of stage time per seed (standard, 6 epochs: the two SFT runs,
+    1136 + 383 s, and their evals, 2026-12-21), split between the two lanes, so no preset turns it on."""
     response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
     """Order of the driving response of every all-way-stop SFT row (and so of their RL rows; ``SFTConfig.response_order``;
     the general-driving part keeps its preset's). None: the preset's: the paper's (CoT, memory entry, trajectory) in
