@@ -104,8 +104,8 @@ class SFTConfig:
     """VQA weight."""
     micro_batches: int = 1
     """Forward passes per optimiser step: the step's samples (the batch and its ``text_vqa`` rehearsal) sorted by
-    their exact length (``Policy.sequence_length``) and cut into this many equal parts, each with its own
-    padding; gradients add up before the one optimiser step and the loss is normalised by the whole batch's
+    their exact length (``Policy.sequence_length``) and cut into at most this many parts with the fewest padded
+    positions (:func:`micro_split`), each with its own padding; gradients add up before the one optimiser step and the loss is normalised by the whole batch's
     token count, so the update is the one of a single pass (up to float rounding): only the padding goes
     (benchmarks/bench_padding.py measures the padding and the step time side by side). Unlike transformers'
     ``group_by_length`` it does not change which samples share a batch: sorting whole batches by length
