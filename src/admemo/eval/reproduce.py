@@ -411,8 +411,8 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
     # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21: lane a 2567 s, lane b
-    # 3609 s; with Capo + const. scaling and the CoT horizon sweep moved to a, 3095 / 3081 s): the AD-Memo chain (its SFT is the longest stage, 1136 s: memory-writing
-    # samples at c1 > 0 double its samples), the memory-use check, GRPO, Capo + const. scaling, both memory-horizon
+    # 3609 s; with Capo + const. scaling and the CoT horizon sweep moved to a, 3095 / 3081 s): the AD-Memo chain
+    # (its SFT is the longest stage, 1136 s: memory-writing samples at c1 > 0 double its samples), the memory-use check, GRPO, Capo + const. scaling, both memory-horizon
     # sweeps and portability in one; the learnability check, the no-memory and CoT chains, Capo and the closed loop
     # in the other; the optional extra RL runs alternate. A lane does not change a stage's result (one thread each).
     lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",

@@ -2,7 +2,8 @@
 
 Each ``<|image|>`` placeholder in a prompt stands for ``visual_tokens_per_frame`` positions whose
 embeddings are the CNN's outputs for that frame. Generation left-pads its prompts (with an attention
-mask) and uses the decoder's KV cache; scoring right-pads without a mask (``TinyVLA.score``). The image encoding of prompts that share an ``image_key`` is computed once.
+mask) and uses the decoder's KV cache; scoring right-pads without a mask (``TinyVLA.score``). The
+image encoding of prompts that share an ``image_key`` is computed once.
 
 The model is a ``transformers`` :class:`~transformers.PreTrainedModel` (``model_type``
 ``admemo_tiny_vla``, registered with ``AutoConfig`` / ``AutoModel`` on ``import admemo``), so
