@@ -1,5 +1,6 @@
 """A reduced `admemo reproduce` end to end (data -> SFT -> RL -> eval -> tables), then resume and `eval`."""
 
+import dataclasses
 import json
 
 import pytest
@@ -56,6 +57,16 @@ def test_reduced_reproduce(tmp_path):
     # resume: every stage is skipped and the results are the same
     again = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2)))
     assert json.dumps(again, sort_keys=True) == json.dumps(res, sort_keys=True)
+    # the Table 2 ablations added to the finished run: only the new RL runs train, the rest is kept
+    done = {n: (out / "stages" / f"{n}.done").read_text() for n in ("sft_ours", "rl_ours_dacapo", "eval_rl_ours_dacapo_s1")}
+    more = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2),
+                                     rl_ablations=True))
+    assert {n: (out / "stages" / f"{n}.done").read_text() for n in done} == done
+    assert len(more) == 11 and all(json.dumps(more[k], sort_keys=True) == json.dumps(res[k], sort_keys=True) for k in res)
+    tables = (out / "tables.md").read_text()
+    assert "GRPO (traj-level reward)" in tables and "Not run in this preset" not in tables
+    assert (out / "eval" / "rl_ours_grpo_traj_s1" / "predictions.npz").exists()
+    assert "| GRPO (traj-level reward) | 1 |" in tables[tables.index("## RL over seeds"):]
     # `admemo eval` on a checkpoint of the run reproduces its numbers
     first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]
     r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
@@ -101,3 +112,12 @@ def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
     assert PRESETS["standard"].sft["response_order"] == "cot-traj-mem"
     back = preset_of(ReproduceConfig(out=tmp_path, preset="standard", response_order="cot-mem-traj"))
     assert back.sft == {**PRESETS["standard"].sft, "response_order": "cot-mem-traj"}
+
+
+def test_rl_ablations_option_overrides_the_preset(tmp_path):
+    from admemo.eval.reproduce import PRESETS, ReproduceConfig, preset_of
+    assert not PRESETS["standard"].rl_ablations and not PRESETS["quick"].rl_ablations and PRESETS["full"].rl_ablations
+    assert preset_of(ReproduceConfig(out=tmp_path, preset="standard", rl_ablations=True)).rl_ablations
+    assert not preset_of(ReproduceConfig(out=tmp_path, preset="full", rl_ablations=False)).rl_ablations
+    kept = preset_of(ReproduceConfig(out=tmp_path, preset="standard", rl_ablations=True))
+    assert dataclasses.replace(kept, rl_ablations=False) == PRESETS["standard"]

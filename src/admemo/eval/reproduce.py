@@ -79,8 +79,11 @@ class Preset:
     """Run the memory-use check (:mod:`admemo.eval.memory_use`): AD-Memo's SFT model with another clip's curated
     memory, paired with the "AD-Memo (SFT+ref. mem)" row (one more eval of the test split)."""
     rl_ablations: bool = True
-    """Train and evaluate the Table 2 rows (Capo, Capo + const. scaling, trajectory-level GRPO). The quick preset
-    leaves them out: at its 2 RL steps they cannot rank anything (issue 10) and they cost a quarter of its time."""
+    """Train and evaluate the Table 2 rows (Capo, Capo + const. scaling, trajectory-level GRPO). quick and standard
+    leave them out: one RL seed of a few steps cannot rank the variants (issue 10), at quick's 2 steps they cost a
+    quarter of its time and at standard's 10 about 1.3 ks of stage time (21 min, 2026-12-21), which would put standard
+    over its hour. ``admemo reproduce --rl-ablations True --rl-seeds 1 2`` in the same output directory adds them, over
+    three seeds for Da Capo and GRPO, to a finished run."""
 
 
 PRESETS = {
@@ -106,7 +109,8 @@ PRESETS = {
     # trajectory and eq. 2's memory-writing samples at c1 = 1 (the paper's all-way setting has c1 = 0 and the entry
     # before the trajectory): measured by hand over three SFT seeds, AD-Memo then drives better than no memory and
     # answers better (C2 and C1 after SFT); at 3 epochs, the paper's order and c1 = 0 (this preset until then, 3031 s
-    # from a fresh clone on 2026-12-17) memory drove worse.
+    # from a fresh clone on 2026-12-17) memory drove worse. The Table 2 ablations are left out (rl_ablations=False;
+    # 74.2 min from a fresh clone with them on 2026-12-21): --rl-ablations True --rl-seeds 1 2 adds them to the run.
     "standard": Preset(clips=300, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4, c1=1.0,
                                            response_order="cot-traj-mem"),
                        rl=dict(steps=10, clips_per_step=6, k=6),
@@ -115,7 +119,7 @@ PRESETS = {
                        pretrain=dict(steps=1500, curriculum=0.5, memory_writing=0.5), perception=dict(epochs=10.0),
                        learnability=dict(steps=300, eval_clips=60),
                        closed_loop=dict(max_clips=20, bootstrap=1000), portability=dict(train_steps=70, lr=7e-4),
-                       memory_use=True),
+                       memory_use=True, rl_ablations=False),
     "full": Preset(clips=3000, sft=dict(epochs=2.0), rl=dict(steps=100, clips_per_step=12, k=12),
                    eval=dict(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
                    horizons=(2, 5, 10, 20, 30, 50), horizon_clips=100, window=WINDOW,
@@ -140,8 +144,9 @@ class ReproduceConfig:
     """``admemo reproduce``: build data, train and evaluate every row of Tables 1-2 on the embedded world."""
 
     preset: Literal["quick", "standard", "full"] = "quick"
-    """Scale of the run (values listed above): quick (CPU, measured 13.8 min on 2 cores with the install), standard (CPU, measured 51.9 min;
-    adds text pretraining and portability) or full (the paper-scale GPU configuration)."""
+    """Scale of the run (values listed above): quick (CPU, measured 13.8 min on 2 cores with the install), standard (CPU,
+    within the hour on 2 cores, the README gives the measured time; adds text pretraining, 300 clips and portability)
+    or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
     seed: int = 0
@@ -172,6 +177,11 @@ class ReproduceConfig:
     per row does not cover training-seed variance, which at this scale is as large as the row differences
     (measured, docs/design.md 8e). About 28 min of stage time per seed (standard, 6 epochs: the two SFT runs,
     1136 + 383 s, and their evals, 2026-12-21), split between the two lanes, so no preset turns it on."""
+    rl_ablations: bool | None = None
+    """Run the Table 2 ablations (``Preset.rl_ablations``)? None: the preset's (on in full, off in quick and standard).
+    With ``rl_seeds`` their extra seeds cover trajectory-level GRPO too. Stages already done in ``out`` are kept, so
+    ``--rl-ablations True --rl-seeds 1 2`` on a finished standard run trains only the new RL runs (measured
+    estimate: 7 runs and their evals, about 25 min on 2 cores)."""
     response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
     """Order of the driving response of every all-way-stop SFT row (and so of their RL rows; ``SFTConfig.response_order``;
     the general-driving part keeps its preset's). None: the preset's: the paper's (CoT, memory entry, trajectory) in
@@ -306,10 +316,13 @@ def reproduce(cfg: ReproduceConfig) -> dict:
 
 
 def preset_of(cfg: ReproduceConfig) -> Preset:
-    """The preset a run uses: ``cfg.preset`` with ``cfg.overrides`` and ``cfg.response_order`` applied."""
+    """The preset a run uses: ``cfg.preset`` with ``cfg.overrides``, ``cfg.response_order`` and ``cfg.rl_ablations``
+    applied."""
     p = dataclasses.replace(PRESETS[cfg.preset], **cfg.overrides)
     if cfg.response_order is not None:
         p = dataclasses.replace(p, sft={**p.sft, "response_order": cfg.response_order})
+    if cfg.rl_ablations is not None:
+        p = dataclasses.replace(p, rl_ablations=cfg.rl_ablations)
     return p
 
 
@@ -410,15 +423,17 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21: lane a 2567 s, lane b
-    # 3609 s; with Capo + const. scaling and the CoT horizon sweep moved to a, 3095 / 3081 s): the AD-Memo chain
-    # (its SFT is the longest stage, 1136 s: memory-writing samples at c1 > 0 double its samples), the memory-use check, GRPO, Capo + const. scaling, both memory-horizon
-    # sweeps and portability in one; the learnability check, the no-memory and CoT chains, Capo and the closed loop
-    # in the other; the optional extra RL runs alternate. A lane does not change a stage's result (one thread each).
+    # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21, simulated with the
+    # dependencies: without the Table 2 ablations lane a 2532 s, lane b 2508 s): the AD-Memo chain (its SFT is the
+    # longest stage, 1136 s: memory-writing samples at c1 > 0 double its samples), the memory-use check, the evals of
+    # No mem. (SFT only) and CoT mem. with reference memory, both memory-horizon sweeps, portability, then GRPO and
+    # Capo + const. scaling in one; the learnability check, the no-memory and CoT chains, Capo and the closed loop in
+    # the other; the optional extra RL runs alternate. A lane does not change a stage's result (one thread each).
     lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
-                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj",
-                          "rl_ours_capo_const", "eval_rl_ours_capo_const"]
-              + [f"eval_horizon_{m}_T{T}" for m in ("ours", "cot") for T in p.horizons] + ["portability"] if n in stages]
+                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "eval_sft_none_none", "eval_sft_cot_reference"]
+              + [f"eval_horizon_{m}_T{T}" for m in ("ours", "cot") for T in p.horizons] +
+              ["portability", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj", "rl_ours_capo_const",
+               "eval_rl_ours_capo_const"] if n in stages]
     extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
     extra_names = {n for pair in extras for n in pair}
     lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in extra_names] + \
