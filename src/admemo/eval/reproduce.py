@@ -110,7 +110,8 @@ PRESETS = {
     # before the trajectory): measured by hand over three SFT seeds, AD-Memo then drives better than no memory and
     # answers better (C2 and C1 after SFT); at 3 epochs, the paper's order and c1 = 0 (this preset until then, 3031 s
     # from a fresh clone on 2026-12-17) memory drove worse. The Table 2 ablations are left out (rl_ablations=False;
-    # 74.2 min from a fresh clone with them on 2026-12-21): --rl-ablations True --rl-seeds 1 2 adds them to the run.
+    # from a fresh clone on 2026-12-21: 74.2 min with them, 46.1 min without on faster cores, the same Table 1 rows):
+    # --rl-ablations True --rl-seeds 1 2 adds them to the finished run.
     "standard": Preset(clips=300, sft=dict(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4, c1=1.0,
                                            response_order="cot-traj-mem"),
                        rl=dict(steps=10, clips_per_step=6, k=6),
