@@ -181,8 +181,8 @@ class ReproduceConfig:
     rl_ablations: bool | None = None
     """Run the Table 2 ablations (``Preset.rl_ablations``)? None: the preset's (on in full, off in quick and standard).
     With ``rl_seeds`` their extra seeds cover trajectory-level GRPO too. Stages already done in ``out`` are kept, so
-    ``--rl-ablations True --rl-seeds 1 2`` on a finished standard run trains only the new RL runs (measured
-    estimate: 7 runs and their evals, about 25 min on 2 cores)."""
+    ``--rl-ablations True --rl-seeds 1 2`` on a finished standard run trains only the new RL runs (7 runs and their
+    evals: measured 37.6 min on 2 cores, 2026-12-21)."""
     response_order: Literal["cot-mem-traj", "cot-traj-mem"] | None = None
     """Order of the driving response of every all-way-stop SFT row (and so of their RL rows; ``SFTConfig.response_order``;
     the general-driving part keeps its preset's). None: the preset's: the paper's (CoT, memory entry, trajectory) in
@@ -425,11 +425,12 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
     # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21, simulated with the
-    # dependencies: without the Table 2 ablations lane a 2532 s, lane b 2508 s): the AD-Memo chain (its SFT is the
-    # longest stage, 1136 s: memory-writing samples at c1 > 0 double its samples), the memory-use check, the evals of
-    # No mem. (SFT only) and CoT mem. with reference memory, both memory-horizon sweeps, portability, then GRPO and
-    # Capo + const. scaling in one; the learnability check, the no-memory and CoT chains, Capo and the closed loop in
-    # the other; the optional extra RL runs alternate. A lane does not change a stage's result (one thread each).
+    # dependencies: without the Table 2 ablations lane a 2532 s, lane b 2508 s; measured in the next fresh-clone run,
+    # on faster cores, 2007 / 2120 s): the AD-Memo chain (its SFT is the longest stage, 1136 s: memory-writing samples
+    # at c1 > 0 double its samples), the memory-use check, the evals of No mem. (SFT only) and CoT mem. with reference
+    # memory, both memory-horizon sweeps, portability, then GRPO and Capo + const. scaling in one; the learnability
+    # check, the no-memory and CoT chains, Capo and the closed loop in the other; the optional extra RL runs
+    # alternate. A lane does not change a stage's result (one thread each).
     lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
                           "rl_ours_dacapo", "eval_rl_ours_dacapo", "eval_sft_none_none", "eval_sft_cot_reference"]
               + [f"eval_horizon_{m}_T{T}" for m in ("ours", "cot") for T in p.horizons] +
