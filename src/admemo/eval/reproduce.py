@@ -146,8 +146,8 @@ class ReproduceConfig:
 
     preset: Literal["quick", "standard", "full"] = "quick"
     """Scale of the run (values listed above): quick (CPU, 2 cores, with the install: 13.8 min on 2026-12-17, 15.3 min
-    on 2026-12-21 from a fresh clone of 825f198), standard (CPU, within the hour on 2 cores, the README gives the measured time; adds text pretraining, 300 clips and portability)
-    or full (the paper-scale GPU configuration)."""
+    on 2026-12-21 from a fresh clone of 825f198), standard (CPU, within the hour on 2 cores, the README gives the
+    measured time; adds text pretraining, 300 clips and portability) or full (the paper-scale GPU configuration)."""
     out: Path = Path("runs/reproduce")
     """Output directory (data/, one run directory per model, eval/, tables.md, results.json, figures)."""
     seed: int = 0
