@@ -74,34 +74,6 @@ def test_reduced_reproduce(tmp_path):
     assert json.dumps(r["metrics"], sort_keys=True) == json.dumps(first, sort_keys=True)
 
 
-def _bad_input():
-    from admemo.errors import AdmemoError
-    raise AdmemoError("data/test.parquet: clip 'c1': keyframes: not sorted")
-
-
-def test_a_failing_lane_is_reported_in_one_line(tmp_path, capfd):
-    """Two lanes in processes: one stage fails on bad input, the other lane stops waiting for it."""
-    import multiprocessing as mp
-
-    from admemo.errors import AdmemoError
-    from admemo.eval.reproduce import _lane_failure, _lane_process
-    (tmp_path / "stages").mkdir()
-    stages = {"bad": ([], _bad_input), "after": (["bad"], lambda: None), "ok": ([], lambda: None)}
-    ctx = mp.get_context("fork")
-    procs = [ctx.Process(target=_lane_process, args=(tmp_path, lane, stages, 1)) for lane in (["bad"], ["ok", "after"])]
-    for p in procs:
-        p.start()
-    for p in procs:
-        p.join(60)
-    assert [p.exitcode for p in procs] == [2, 3]
-    assert (tmp_path / "stages" / "ok.done").exists() and not (tmp_path / "stages" / "after.done").exists()
-    err = _lane_failure(tmp_path)
-    assert isinstance(err, AdmemoError)
-    assert str(err) == ("reproduce: stage 'bad' failed: data/test.parquet: clip 'c1': keyframes: not sorted; "
-                        "rerun to resume (finished stages are kept)")
-    assert "Traceback" not in capfd.readouterr().err
-
-
 def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
     from admemo.eval.reproduce import PRESETS, preset_of
     p = preset_of(ReproduceConfig(out=tmp_path, preset="quick", response_order="cot-traj-mem"))

@@ -15,16 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
-import os
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 
 from admemo.cli.configfile import save_config
 from admemo.data.allway import BuildConfig, build
@@ -33,6 +29,7 @@ from admemo.eval import memory_use
 from admemo.eval.claims import claims_table, phase_section, waiting_section
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.eval.memory import MEMORY_KEYS
+from admemo.eval.stages import run_stage, run_stages
 from admemo.metrics.table import markdown_table
 from admemo.training.common import environment, write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
@@ -155,7 +152,8 @@ class ReproduceConfig:
     workers: int = 2
     """Processes for the data build."""
     lanes: int = 2
-    """Stages run in this many processes (1 thread each) in parallel; 1 = sequential."""
+    """Stages run in this many worker processes (1 torch thread each) in parallel, each taking the ready stage on the
+    longest remaining chain (:mod:`admemo.eval.stages`); 1 = one after the other in this process, every thread."""
     overrides: dict = field(default_factory=dict)
     """Preset field overrides (for the reduced CI test)."""
     skip_invalid: bool = False
@@ -177,7 +175,7 @@ class ReproduceConfig:
     "SFT over seeds" (per-seed values, seed-pooled paired comparison). The paired clip bootstrap of one training run
     per row does not cover training-seed variance, which at this scale is as large as the row differences
     (measured, docs/design.md 8e). About 28 min of stage time per seed (standard, 6 epochs: the two SFT runs,
-    1136 + 383 s, and their evals, 2026-12-21), split between the two lanes, so no preset turns it on."""
+    1136 + 383 s, and their evals, 2026-12-21), run on the two workers, so no preset turns it on."""
     rl_ablations: bool | None = None
     """Run the Table 2 ablations (``Preset.rl_ablations``)? None: the preset's (on in full, off in quick and standard).
     With ``rl_seeds`` their extra seeds cover trajectory-level GRPO too. Stages already done in ``out`` are kept, so
@@ -221,86 +219,6 @@ class ReproduceConfig:
         return reproduce(self)
 
 
-def _stage(out: Path, name: str, fn, times: dict):
-    marker = out / "stages" / f"{name}.done"
-    if marker.exists():
-        times[name] = json.loads(marker.read_text())["seconds"]
-        return
-    t = time.perf_counter()
-    fn()
-    marker.parent.mkdir(parents=True, exist_ok=True)
-    tmp = marker.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"seconds": time.perf_counter() - t}))
-    os.replace(tmp, marker)
-    times[name] = time.perf_counter() - t
-    print(f"[reproduce] {name}: {times[name]:.1f} s", flush=True)
-
-
-class _OtherLaneFailed(Exception):
-    """The other lane wrote stages/FAILED: stop waiting for its stages."""
-
-
-def _run_lane(out: Path, names: list[str], stages: dict, threads: int) -> None:
-    """Run stages in order, waiting for dependencies finished by the other lane (their markers).
-
-    A failing stage writes ``stages/FAILED`` (JSON: stage, one-line error, whether it is a user error)."""
-    from admemo.errors import AdmemoError
-    torch.set_num_threads(threads)
-    for name in names:
-        deps, fn = stages[name]
-        while not all((out / "stages" / f"{d}.done").exists() for d in deps):
-            if (out / "stages" / "FAILED").exists():
-                raise _OtherLaneFailed()
-            time.sleep(0.5)
-        try:
-            _stage(out, name, fn, {})
-        except BaseException as e:
-            msg = " ".join(str(e).split()) or type(e).__name__
-            (out / "stages" / "FAILED").write_text(json.dumps(
-                {"stage": name, "error": msg if isinstance(e, AdmemoError) else f"{type(e).__name__}: {msg}",
-                 "user_error": isinstance(e, AdmemoError)}))
-            raise
-
-
-def _lane_process(out: Path, names: list[str], stages: dict, threads: int) -> None:
-    """A lane in its own process: bad input (AdmemoError) and the other lane's failure end it without a
-    traceback (the parent reports them from stages/FAILED); a bug keeps its traceback."""
-    from admemo.errors import AdmemoError
-    try:
-        _run_lane(out, names, stages, threads)
-    except _OtherLaneFailed:
-        sys.exit(3)
-    except AdmemoError:
-        sys.exit(2)
-
-
-def run_lanes(out: Path, lane_a: list[str], lane_b: list[str], stages: dict, lanes: int) -> None:
-    """Run two lanes of stages: in two processes with one thread each when ``lanes`` > 1 (small models use 2 cores
-    better this way), else one after the other with every thread. A failed lane raises :func:`_lane_failure`."""
-    if lanes > 1:
-        ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=_lane_process, args=(out, lane, stages, 1)) for lane in (lane_a, lane_b)]
-        for pr in procs:
-            pr.start()
-        for pr in procs:
-            pr.join()
-        if any(pr.exitcode != 0 for pr in procs):
-            raise _lane_failure(out)
-    else:
-        _run_lane(out, lane_a + lane_b, stages, torch.get_num_threads())
-
-
-def _lane_failure(out: Path) -> Exception:
-    from admemo.errors import AdmemoError
-    f = out / "stages" / "FAILED"
-    try:
-        d = json.loads(f.read_text())
-    except (OSError, ValueError):
-        return RuntimeError("reproduce: a lane failed without recording why (see above); rerun to resume")
-    text = f"reproduce: stage {d.get('stage')!r} failed: {d.get('error')}; rerun to resume (finished stages are kept)"
-    return AdmemoError(text) if d.get("user_error") else RuntimeError(text + " (its traceback is above)")
-
-
 def reproduce(cfg: ReproduceConfig) -> dict:
     """Run (or resume) the reproduction of ``cfg.world``. Returns the all-way rows' metrics (world allway), the
     general part's results.json dict (general), or ``{"allway": ..., "general": ...}`` (both)."""
@@ -335,7 +253,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     t_start = time.perf_counter()
     times: dict[str, float] = {}
     tiny = cfg.preset in ("quick", "standard") or "tiny" in p.sft
-    _stage(out, "data", lambda: build(BuildConfig(out=data, clips=p.clips, seed=cfg.seed, workers=cfg.workers)), times)
+    run_stage(out, "data", lambda: build(BuildConfig(out=data, clips=p.clips, seed=cfg.seed, workers=cfg.workers)), times)
     mk_sft = SFTConfig.tiny_preset if tiny else SFTConfig
     mk_rl = RLConfig.tiny_preset if tiny else RLConfig
     stages: dict[str, tuple[list[str], object]] = {}
@@ -352,14 +270,14 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         from admemo.training.pretrain import PretrainConfig, pretrain_text
         tiny_kw = {"tiny": p.sft["tiny"]} if "tiny" in p.sft else {}
         # before the lanes, with every thread: every other stage waits for it anyway
-        _stage(out, "text", lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
+        run_stage(out, "text", lambda: pretrain_text(PretrainConfig(out=out / "text", seed=cfg.seed, window=p.window,
                                                                  **{**tiny_kw, **p.pretrain})), times)
         sft_init = {"init": out / "text" / "model"}
     if p.perception is not None:  # the frames' grounding (issue 10): before the lanes, like the text stage
         pc = mk_sft(data=data, out=out / "perception", task="perception", seed=cfg.seed, window=p.window,
                     skip_invalid=cfg.skip_invalid, **{**{k: v for k, v in p.sft.items() if k == "tiny"}, **sft_init,
                                                       **p.perception})
-        _stage(out, "perception", lambda: _perception(pc, data, cfg.seed), times)
+        run_stage(out, "perception", lambda: _perception(pc, data, cfg.seed), times)
         sft_init = {"init": out / "perception" / "model"}
     if p.learnability is not None:  # can the backbone read memory at all? (issue 10 item 5)
         from admemo.training.learnability import LearnabilityConfig
@@ -387,11 +305,9 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     seed_rows = {v: [cfg.seed, *[s for s in cfg.rl_seeds if s != cfg.seed]] for v in
                  (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
-    extra_runs: list[str] = []  # the optional RL runs (seeds, lambda_VQA): shared out between the lanes at the end
 
     def extra_ours_rl(tag: str, variant: str, seed: int, **rl_kw) -> None:
         """One more RL run of AD-Memo from its SFT model (``rl_kw`` over the preset's RL fields), and its eval."""
-        extra_runs.append(tag)
         stages[tag] = (["sft_ours"], lambda: train_rl(mk_rl(
             init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
             seed=seed, window=p.window, skip_invalid=cfg.skip_invalid, **{**p.rl, **rl_kw})))
@@ -404,7 +320,6 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     for sd in sft_seeds:  # the C1 / C2 pair of rows over training seeds
         for mode in ("none", "ours"):
             tag = _sft_seed_tag(mode, sd)
-            extra_runs.append(tag)
             stages[tag] = ([], lambda mode=mode, sd=sd, tag=tag: train_sft(mk_sft(
                 data=data, out=out / tag, memory_mode=mode, seed=sd, window=p.window, skip_invalid=cfg.skip_invalid,
                 **{**p.sft, **sft_init})))
@@ -424,26 +339,11 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
         stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
-    # two lanes of about equal work (stage times of the fresh-clone standard run of 2026-12-21, simulated with the
-    # dependencies: without the Table 2 ablations lane a 2532 s, lane b 2508 s; measured in the next fresh-clone run,
-    # on faster cores, 2007 / 2120 s): the AD-Memo chain (its SFT is the longest stage, 1136 s: memory-writing samples
-    # at c1 > 0 double its samples), the memory-use check, the evals of No mem. (SFT only) and CoT mem. with reference
-    # memory, both memory-horizon sweeps, portability, then GRPO and Capo + const. scaling in one; the learnability
-    # check, the no-memory and CoT chains, Capo and the closed loop in the other; the optional extra RL runs
-    # alternate. A lane does not change a stage's result (one thread each).
-    lane_a = [n for n in ["sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", f"eval_{memory_use.TAG}",
-                          "rl_ours_dacapo", "eval_rl_ours_dacapo", "eval_sft_none_none", "eval_sft_cot_reference"]
-              + [f"eval_horizon_{m}_T{T}" for m in ("ours", "cot") for T in p.horizons] +
-              ["portability", "rl_ours_grpo_traj", "eval_rl_ours_grpo_traj", "rl_ours_capo_const",
-               "eval_rl_ours_capo_const"] if n in stages]
-    extras = [[t, f"eval_{t}"] for t in extra_runs]  # each run with its eval, alternately to lane a and b
-    extra_names = {n for pair in extras for n in pair}
-    lane_b = [n for n in stages if n not in lane_a and n != "closed_loop" and n not in extra_names] + \
-        (["closed_loop"] if "closed_loop" in stages else [])
-    lane_a += sum(extras[0::2], [])
-    lane_b += sum(extras[1::2], [])
-    order = lane_a + lane_b
-    run_lanes(out, lane_a, lane_b, stages, cfg.lanes)
+    # the workers take the ready stage on the longest remaining chain first (admemo.eval.stages): on 2 cores the
+    # AD-Memo chain (its SFT is the longest stage: memory-writing samples at c1 > 0 double its samples) on one, the
+    # CoT and no-memory chains, the learnability check and the evals around them on the other. The closed loop
+    # needs the three Da Capo runs.
+    order = run_stages(out, stages, cfg.lanes)
     for n in ["data"] + (["text"] if p.pretrain is not None else []) + (["perception"] if p.perception is not None else []) + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
 

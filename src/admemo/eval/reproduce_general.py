@@ -1,6 +1,6 @@
 """The general-driving part of ``admemo reproduce`` (``--world general|both``; tables in ``OUT/general``).
 
-Stages (the all-way reproduction's stage graph and lanes, :mod:`admemo.eval.reproduce`; markers in
+Stages (run as the all-way reproduction's, :mod:`admemo.eval.stages`; markers in
 ``OUT/general/stages``, a rerun skips finished ones):
 
 * data: ``admemo data general`` (decision-graph curation, rule annotator), the same scenarios curated
@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from admemo.eval.evaluate import GENERAL_KEYS, EvalConfig, evaluate
-from admemo.eval.reproduce import TINY_MODEL, _stage, run_lanes
+from admemo.eval.reproduce import TINY_MODEL
+from admemo.eval.stages import run_stage, run_stages
 from admemo.metrics.bootstrap import NO_DIFF, align_clips, difference_table, paired_bootstrap
 from admemo.metrics.predictions import clip_metric_sums, load_predictions
 from admemo.metrics.table import RATE_KEYS, markdown_table
@@ -116,10 +117,6 @@ OVERFIT_ROWS = (("AD-Memo, train easy -> test easy", "AD-Memo (SFT only), test e
 GRAPH_PAIR = ("AD-Memo (SFT only)", "AD-Memo (SFT only), no decision graph")
 SCENE_MIN_CLIPS = 5
 """A scene's paired CI is read (``*``) only with at least this many test clips (a bootstrap over 1-4 clips is no test)."""
-LANE_A = ("sft_ours", "eval_sft_ours_ours", "eval_sft_ours_reference", "rl_ours_dacapo",
-          "eval_rl_ours_dacapo", "sft_ours_nograph", "eval_sft_ours_nograph_ours")
-
-
 @dataclass(frozen=True)
 class GeneralRun:
     """One general-driving reproduction: preset name and values, output directory (OUT/general), seed,
@@ -210,18 +207,16 @@ def reproduce_general(preset: str, out: Path, *, seed: int = 0, workers: int = 2
     (out / "stages" / "FAILED").unlink(missing_ok=True)
     t0 = time.perf_counter()
     times: dict[str, float] = {}
-    _stage(out, "data", lambda: _build(run, out / "data", True), times)
-    _stage(out, "data_nograph", lambda: _build(run, out / "data_nograph", False), times)
-    _stage(out, "data_hard", lambda: hard_split(out / "data", out / "data_hard"), times)
+    run_stage(out, "data", lambda: _build(run, out / "data", True), times)
+    run_stage(out, "data_nograph", lambda: _build(run, out / "data_nograph", False), times)
+    run_stage(out, "data_hard", lambda: hard_split(out / "data", out / "data_hard"), times)
     pre = ["data", "data_nograph", "data_hard"]
     if p.portability is not None:
-        _stage(out, "data_unmerged", lambda: unmerged_split(out / "data", out / "data_unmerged"), times)
+        run_stage(out, "data_unmerged", lambda: unmerged_split(out / "data", out / "data_unmerged"), times)
         pre.append("data_unmerged")
     stages = _stages(run)
-    lane_a = [n for n in LANE_A if n in stages]
-    lane_b = [n for n in stages if n not in lane_a]
-    run_lanes(out, lane_a, lane_b, stages, lanes)
-    for n in pre + lane_a + lane_b:
+    order = run_stages(out, stages, lanes)
+    for n in pre + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
     return write_tables(run, times, time.perf_counter() - t0)
 

@@ -1,0 +1,188 @@
+"""The reproductions' stage runner: a graph of named stages, a ``.done`` marker per finished stage, worker processes.
+
+A reproduction is a dict ``{name: (deps, fn)}``: ``fn()`` runs the stage, ``deps`` are the names of the stages it needs.
+:func:`run_stage` runs one stage unless ``OUT/stages/<name>.done`` exists (JSON ``{"seconds": ...}``, written
+atomically after ``fn`` returns), so a killed run started again skips what it finished. :func:`run_stages` runs a graph:
+
+- with ``workers`` > 1, that many processes (fork) with one torch thread each (small models use two cores better this
+  way than one process with two threads). Each worker repeatedly *claims* the first ready stage (every dependency
+  done, nobody else's claim) in priority order, by creating ``OUT/stages/<name>.claim`` with ``O_EXCL``, runs it and
+  goes on; it waits while every unclaimed stage still needs a running one, and stops when none is left. So the split
+  between the workers follows the stage times of *this* run, not lists balanced on one preset's times.
+- with ``workers`` = 1, one loop in this process with every torch thread, in the same order.
+
+Priority (list scheduling by critical path, "HLFET"): a stage's *level* is its estimated seconds plus the largest
+level among the stages that need it, and a free worker takes the ready stage of highest level (ties: the order of
+the dict), so the longest chain starts first and the short evals fill the gaps. The estimates (:func:`estimated_seconds`,
+from the stage times of a fresh-clone standard run) only order the work: which worker runs a stage, and when, does not
+change its result (each stage seeds itself and runs on one thread).
+
+A failing stage writes ``OUT/stages/FAILED`` (JSON: stage, one-line error, whether it is bad input — an
+:class:`~admemo.errors.AdmemoError`); the other workers finish the stage they run (its work is kept) and take no
+new one; :func:`run_stages` then raises :func:`failure` (one line for bad input, the traceback above for a bug).
+Claims are cleared when a run starts: two runs must not share one ``OUT``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+Stages = dict  # {name: (list of dependency names, zero-argument callable)}
+
+# Stage seconds of the fresh-clone standard all-way run of 2026-12-21 (one thread each), by longest matching name
+# prefix: the scheduler's estimates, used for its order only.
+_SECONDS = (("sft_ours", 917.0), ("sft_cot", 602.0), ("sft_none", 311.0), ("sft_", 600.0), ("learnability", 350.0),
+            ("rl_none", 136.0), ("rl_", 400.0), ("eval_horizon_", 30.0), ("eval_rl_none", 40.0),
+            ("eval_sft_none", 37.0), ("eval_", 110.0), ("portability", 86.0), ("closed_loop", 75.0))
+
+
+def estimated_seconds(name: str) -> float:
+    """Rough seconds of stage ``name`` (the longest prefix in the table of measured stage times; 100 s otherwise)."""
+    best = max((p for p, _ in _SECONDS if name.startswith(p)), key=len, default=None)
+    return dict(_SECONDS)[best] if best is not None else 100.0
+
+
+def done(out: Path, name: str) -> bool:
+    return (out / "stages" / f"{name}.done").exists()
+
+
+def run_stage(out: Path, name: str, fn, times: dict) -> None:
+    """Run ``fn`` unless stage ``name`` is done; record its seconds in ``times`` (the marker's if it was done)."""
+    marker = out / "stages" / f"{name}.done"
+    if marker.exists():
+        times[name] = json.loads(marker.read_text())["seconds"]
+        return
+    t = time.perf_counter()
+    fn()
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    tmp = marker.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"seconds": time.perf_counter() - t}))
+    os.replace(tmp, marker)
+    times[name] = time.perf_counter() - t
+    print(f"[reproduce] {name}: {times[name]:.1f} s", flush=True)
+
+
+def priority_order(stages: Stages, seconds=estimated_seconds) -> list[str]:
+    """Stage names by decreasing level (``seconds(name)`` plus the largest level of the stages that need it); ties
+    keep the dict's order. Raises ValueError on a dependency that is not a stage, or on a cycle."""
+    needed_by: dict[str, list[str]] = {n: [] for n in stages}
+    for n, (deps, _) in stages.items():
+        for d in deps:
+            if d not in stages:
+                raise ValueError(f"stage {n!r} needs {d!r}, which is not a stage of this run")
+            needed_by[d].append(n)
+    level: dict[str, float] = {}
+    visiting: set[str] = set()
+
+    def lvl(n: str) -> float:
+        if n not in level:
+            if n in visiting:
+                raise ValueError(f"stage {n!r} depends on itself (a cycle)")
+            visiting.add(n)
+            level[n] = seconds(n) + max((lvl(m) for m in needed_by[n]), default=0.0)
+            visiting.discard(n)
+        return level[n]
+
+    index = {n: i for i, n in enumerate(stages)}
+    return sorted(stages, key=lambda n: (-lvl(n), index[n]))
+
+
+class _OtherWorkerFailed(Exception):
+    """Another worker wrote stages/FAILED: take no new stage."""
+
+
+def _claim(out: Path, name: str) -> bool:
+    try:
+        fd = os.open(out / "stages" / f"{name}.claim", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
+
+
+def _work(out: Path, order: list[str], stages: Stages, threads: int) -> None:
+    """One worker: claim and run ready stages in ``order`` until none is left to claim."""
+    from admemo.errors import AdmemoError
+    torch.set_num_threads(threads)
+    st = out / "stages"
+    while True:
+        if (st / "FAILED").exists():
+            raise _OtherWorkerFailed()
+        left = [n for n in order if not done(out, n) and not (st / f"{n}.claim").exists()]
+        if not left:
+            return
+        name = next((n for n in left if all(done(out, d) for d in stages[n][0]) and _claim(out, n)), None)
+        if name is None:  # every unclaimed stage needs one that another worker is running
+            time.sleep(0.5)
+            continue
+        try:
+            run_stage(out, name, stages[name][1], {})
+        except BaseException as e:
+            msg = " ".join(str(e).split()) or type(e).__name__
+            (st / "FAILED").write_text(json.dumps(
+                {"stage": name, "error": msg if isinstance(e, AdmemoError) else f"{type(e).__name__}: {msg}",
+                 "user_error": isinstance(e, AdmemoError)}))
+            raise
+
+
+def _worker_process(out: Path, order: list[str], stages: Stages, threads: int) -> None:
+    """A worker in its own process: bad input (AdmemoError) and another worker's failure end it without a
+    traceback (the parent reports them from stages/FAILED); a bug keeps its traceback."""
+    from admemo.errors import AdmemoError
+    try:
+        _work(out, order, stages, threads)
+    except _OtherWorkerFailed:
+        sys.exit(3)
+    except AdmemoError:
+        sys.exit(2)
+
+
+def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_seconds) -> list[str]:
+    """Run every stage of ``stages`` not yet done (module docstring); returns the priority order. A failed stage
+    raises :func:`failure` after the other workers have finished their current stage."""
+    st = out / "stages"
+    st.mkdir(parents=True, exist_ok=True)
+    (st / "FAILED").unlink(missing_ok=True)
+    for c in st.glob("*.claim"):  # left by a killed run
+        c.unlink()
+    order = priority_order(stages, seconds)
+    if workers > 1:
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=_worker_process, args=(out, order, stages, 1)) for _ in range(workers)]
+        for pr in procs:
+            pr.start()
+        for pr in procs:
+            pr.join()
+        if any(pr.exitcode != 0 for pr in procs):
+            raise failure(out)
+        missing = [n for n in order if not done(out, n)]
+        if missing:  # a worker that died without a word (killed)
+            raise RuntimeError(f"reproduce: stages {missing} did not finish; rerun to resume")
+    else:
+        try:
+            _work(out, order, stages, torch.get_num_threads())
+        except _OtherWorkerFailed:  # a FAILED of this very loop is reported by the exception itself
+            raise failure(out) from None
+    for c in st.glob("*.claim"):
+        c.unlink()
+    return order
+
+
+def failure(out: Path) -> Exception:
+    """The exception for a failed run, from ``OUT/stages/FAILED`` (AdmemoError for bad input, else RuntimeError)."""
+    from admemo.errors import AdmemoError
+    f = out / "stages" / "FAILED"
+    try:
+        d = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return RuntimeError("reproduce: a worker failed without recording why (see above); rerun to resume")
+    text = f"reproduce: stage {d.get('stage')!r} failed: {d.get('error')}; rerun to resume (finished stages are kept)"
+    return AdmemoError(text) if d.get("user_error") else RuntimeError(text + " (its traceback is above)")
