@@ -21,7 +21,8 @@ def test_reduced_reproduce(tmp_path):
               perception=dict(epochs=1.0, max_steps=2, batch_size=8),
               learnability=dict(steps=2, batch_size=2, eval_clips=2, max_new_tokens=8, n_boot=20),
               closed_loop=dict(max_clips=1, bootstrap=10, max_new_tokens=10),
-              portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8), memory_use=True)
+              portability=dict(train_steps=2, max_clips=2, n_boot=20, max_new_tokens=8), memory_use=True,
+              modes=("none", "cot", "ours"))  # quick's rows and the CoT ones
     out = tmp_path / "r"
     res = reproduce(ReproduceConfig(out=out, overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2)))
     for f in ("tables.md", "results.json", "rl_curves.png", "memory_horizon.png", "qualitative.png"):
@@ -84,6 +85,46 @@ def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
     assert PRESETS["standard"].sft["response_order"] == "cot-traj-mem"
     back = preset_of(ReproduceConfig(out=tmp_path, preset="standard", response_order="cot-mem-traj"))
     assert back.sft == {**PRESETS["standard"].sft, "response_order": "cot-mem-traj"}
+
+
+def _stage_graph(tmp_path, monkeypatch, **cfg):
+    """The stage graph a reproduction would run (the stages before it are marked done, nothing trains)."""
+    import admemo.eval.reproduce as R
+    (tmp_path / "stages").mkdir(parents=True)
+    for n in ("data", "text", "perception"):
+        (tmp_path / "stages" / f"{n}.done").write_text('{"seconds": 0}')
+    got = {}
+
+    class Captured(Exception):
+        pass
+
+    def capture(out, stages, workers):
+        got.update(stages)
+        raise Captured()
+    monkeypatch.setattr(R, "run_stages", capture)
+    with pytest.raises(Captured):
+        R.reproduce(R.ReproduceConfig(out=tmp_path, **cfg))
+    return got
+
+
+def test_quick_leaves_the_cot_rows_out_and_standard_runs_them(tmp_path, monkeypatch):
+    quick = _stage_graph(tmp_path / "q", monkeypatch, preset="quick")
+    assert not [n for n in quick if "cot" in n]
+    assert {"sft_none", "sft_ours", "eval_sft_ours_reference", "eval_sft_none_none", "rl_ours_dacapo",
+            "rl_none_dacapo", "eval_horizon_ours_T20", "learnability", "closed_loop"} <= set(quick)
+    assert quick["closed_loop"][0] == ["rl_none_dacapo", "rl_ours_dacapo"]
+    standard = _stage_graph(tmp_path / "s", monkeypatch, preset="standard")
+    assert {"sft_cot", "eval_sft_cot_cot", "eval_sft_cot_reference", "rl_cot_dacapo", "eval_horizon_cot_T30"} <= set(standard)
+    assert standard["closed_loop"][0] == ["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"]
+
+
+def test_modes_need_no_memory_and_ad_memo(tmp_path):
+    from admemo.errors import AdmemoError
+    from admemo.eval.reproduce import preset_of
+    with pytest.raises(AdmemoError, match="need 'none' and 'ours'"):
+        preset_of(ReproduceConfig(out=tmp_path, preset="quick", overrides={"modes": ("none", "cot")}))
+    with pytest.raises(AdmemoError, match="each once"):
+        preset_of(ReproduceConfig(out=tmp_path, preset="quick", overrides={"modes": ("none", "ours", "ours")}))
 
 
 def test_rl_ablations_option_overrides_the_preset(tmp_path):

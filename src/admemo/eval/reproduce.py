@@ -72,6 +72,10 @@ class Preset:
     portability: dict | None = None
     """PortabilityConfig overrides of the Table 4 analogue (a text-only answerer with / without the memory that
     AD-Memo (Ours) writes; starts from the text-pretrained model when there is one); None: not run."""
+    modes: tuple[str, ...] = ("none", "cot", "ours")
+    """Memory modes trained, each with its SFT rows, its Da Capo row and (cot, ours) its memory-horizon sweep. The
+    claims C1-C3 need none and ours; quick leaves the CoT-as-memory rows out (``modes=("none", "ours")``) to stay
+    within its 15 minutes, standard and full run all three."""
     memory_use: bool = False
     """Run the memory-use check (:mod:`admemo.eval.memory_use`): AD-Memo's SFT model with another clip's curated
     memory, paired with the "AD-Memo (SFT+ref. mem)" row (one more eval of the test split)."""
@@ -84,16 +88,18 @@ class Preset:
 
 
 PRESETS = {
-    # CPU, 2 cores: measured 742 s (+ 85 s install) from a fresh clone on 2026-12-17 with the perception warm-up
-    # (README; 677 s before it). The Table 2 ablations are left out (rl_ablations=False). Text pretraining (a short
-    # one, a quarter of it memory writing), the perception warm-up (memory writing from the frames alone) and its
-    # check, every row of Table 1 with SFT that rehearses the generated text VQA (text_vqa) in length-sorted
-    # micro-batches, the learnability check and the closed loop on a few clips. Measured (issue 10): from a new tiny
-    # VLA the model does not read memory (learnability fails, reference memory 25.8% MCQ); from the text-pretrained
-    # one with rehearsal it does (reference memory 47.5% vs 29.2% for no memory, paired CI [+6.7, +30.0], 2026-12-17).
-    # Without the warm-up the tiny VLA ignored its frames (docs/design.md 8d).
-    "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4),
+    # CPU, 2 cores, <= 15 min from a fresh clone with the install (README gives the last measurement). Text
+    # pretraining (a short one, a quarter of it memory writing), the perception warm-up (memory writing from the frames
+    # alone) and its check, the No mem. and AD-Memo rows of Table 1 (modes: the CoT-as-memory rows are in standard and
+    # full) with SFT that rehearses 24 generated text-VQA samples per batch (text_vqa) in length-sorted micro-batches,
+    # the learnability check and the closed loop on a few clips; no Table 2 ablations (rl_ablations=False). Measured
+    # (issue 10): from a new tiny VLA the model does not read memory (learnability fails, reference memory 25.8% MCQ);
+    # from the text-pretrained one with rehearsal it does. AD-Memo (SFT+ref. mem) MCQ over SFT seeds 0 / 1 on the quick
+    # data (2026-12-21, docs/design.md 8i): text_vqa 8: 43.3% (seed 0); 16: 52.5%; 24: 64.2 / 57.5%; 32: 60.8 / 54.2%
+    # (and Avg. ADE up by 0.1-0.5 m); No mem. at 24: 26.7%. Without the warm-up the tiny VLA ignored its frames (8d).
+    "quick": Preset(clips=100, sft=dict(epochs=5.0, tiny=TINY_MODEL, text_vqa=24, micro_batches=4),
                     pretrain=dict(steps=700, curriculum=0.5, memory_writing=0.25), rl_ablations=False,
+                    modes=("none", "ours"),
                     perception=dict(epochs=10.0),
                     rl=dict(steps=2, clips_per_step=4, k=6),
                     eval=dict(rollouts=6, clips_per_batch=20, max_new_tokens=48, bootstrap=500),
@@ -242,6 +248,11 @@ def preset_of(cfg: ReproduceConfig) -> Preset:
         p = dataclasses.replace(p, sft={**p.sft, "response_order": cfg.response_order})
     if cfg.rl_ablations is not None:
         p = dataclasses.replace(p, rl_ablations=cfg.rl_ablations)
+    p = dataclasses.replace(p, modes=tuple(p.modes))  # a list from a JSON config
+    if not {"none", "ours"} <= set(p.modes) <= {"none", "cot", "ours"} or len(set(p.modes)) != len(p.modes):
+        from admemo.errors import AdmemoError
+        raise AdmemoError(f"reproduce: preset modes {list(p.modes)}: need 'none' and 'ours' (the claims compare them), "
+                          "optionally 'cot', each once")
     return p
 
 
@@ -286,17 +297,19 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             learn_kw["tiny"] = p.sft["tiny"]
         stages["learnability"] = ([], lambda: LearnabilityConfig(
             data=data, out=out / "learnability", window=p.window, seed=cfg.seed, **{**learn_kw, **p.learnability}).run())
-    for mode in ("none", "cot", "ours"):
+    sft_rows = [r for r in SFT_ROWS if r[1] in p.modes]
+    rl_rows = [r for r in RL_ROWS if r[1] in p.modes]
+    for mode in p.modes:
         stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(
             data=data, out=out / f"sft_{mode}", memory_mode=mode, seed=cfg.seed, window=p.window,
             skip_invalid=cfg.skip_invalid, **{**p.sft, **sft_init})))
-    for name, trained, mode, ref_kind in SFT_ROWS:
+    for name, trained, mode, ref_kind in sft_rows:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     if p.memory_use:  # does the agent read its memory? the same model with another clip's memory
         ev_stage(out / "sft_ours" / "model", "reference", "memory", memory_use.TAG, ["sft_ours"], memory_from="other")
     rl_runs = {}
     ablations = tuple((n, "ours", v) for n, v in ABLATION_ROWS[1:]) if p.rl_ablations else ()
-    for name, mode, variant in RL_ROWS + ablations:
+    for name, mode, variant in rl_rows + list(ablations):
         tag = f"rl_{mode}_{variant}"
         rl_runs[tag] = out / tag
         stages[tag] = ([f"sft_{mode}"], lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
@@ -328,8 +341,10 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     lams = [lam for lam in dict.fromkeys(cfg.vqa_lams) if lam != base_lam]
     for lam in lams:  # the App. lambda_VQA ablation (issue 10 item 6)
         extra_ours_rl(_lam_tag(lam), "dacapo", cfg.seed, lam=lam)
-    for tag, mode in (("rl_ours_dacapo", "ours"), ("rl_cot_dacapo", "cot")):
+    sweeps = [m for m in ("ours", "cot") if m in p.modes]
+    for mode in sweeps:
         for T in p.horizons:
+            tag = f"rl_{mode}_dacapo"
             ev_stage(out / tag / "model", mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
                      max_clips=p.horizon_clips, bootstrap=0)
     if p.portability is not None:  # issue 13: is AD-Memo's memory useful to another model?
@@ -338,7 +353,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             data=data, out=out / "portability", window=p.window, memory_model=out / "rl_ours_dacapo" / "model",
             seed=cfg.seed, **{**sft_init, **p.portability}).run())
     if p.closed_loop is not None:  # issue 12: the agent drives, the others react
-        stages["closed_loop"] = (["rl_none_dacapo", "rl_cot_dacapo", "rl_ours_dacapo"], lambda: _closed_loop(out, data, p, cfg))
+        stages["closed_loop"] = ([f"rl_{m}_dacapo" for m in p.modes], lambda: _closed_loop(out, data, p, cfg))
     # the workers take the ready stage on the longest remaining chain first (admemo.eval.stages): on 2 cores the
     # AD-Memo chain (its SFT is the longest stage: memory-writing samples at c1 > 0 double its samples) on one, the
     # CoT and no-memory chains, the learnability check and the evals around them on the other. The closed loop
@@ -352,12 +367,12 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         return r["metrics"], r["ci95"]
 
     results, cis = {}, {}
-    for name, trained, mode, _ in SFT_ROWS:
+    for name, trained, mode, _ in sft_rows:
         results[name], cis[name] = metrics_of(f"sft_{trained}_{mode}")
-    for name, mode, variant in RL_ROWS + ablations:
+    for name, mode, variant in rl_rows + list(ablations):
         results[name], cis[name] = metrics_of(f"rl_{mode}_{variant}")
-    hz = {mode: [metrics_of(f"horizon_{mode}_T{T}")[0] for T in p.horizons] for mode in ("ours", "cot")}
-    t1_rows = [n for n, *_ in SFT_ROWS] + [n for n, *_ in RL_ROWS]
+    hz = {mode: [metrics_of(f"horizon_{mode}_T{T}")[0] for T in p.horizons] for mode in sweeps}
+    t1_rows = [n for n, *_ in sft_rows] + [n for n, *_ in rl_rows]
     table1 = markdown_table({n: results[n] for n in t1_rows}, TABLE1_KEYS, {n: cis[n] for n in t1_rows})
     abl_names = {"Da Capo (Ours)": "AD-Memo (Ours)", **{n: n for n, *_ in ablations}, "AD-Memo (SFT only)": "AD-Memo (SFT only)"}
     table2 = markdown_table({k: results[v] for k, v in abl_names.items()}, TABLE1_KEYS, {k: cis[v] for k, v in abl_names.items()})
@@ -397,7 +412,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         extra += _sft_seeds_extra(out, [cfg.seed, *sft_seeds], cfg.seed)
     decode = "| Model | Decode success rate |\n|---|---|\n" + "\n".join(
         f"| {n} | {100 * results[n].get('decode_rate', float('nan')):.2f}% |" for n in results)
-    _figures(out, rl_runs, hz, p.horizons, data)
+    _figures(out, rl_runs, hz, p.horizons, data, p.modes)
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
           f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n{waiting}"
@@ -457,7 +472,7 @@ def _closed_loop(out: Path, data: Path, p: Preset, cfg: ReproduceConfig) -> None
     """The closed-loop table (issue 12) for the Da Capo models, and one watchable episode (mp4 + Rerun)."""
     from admemo.closedloop.evaluate import closed_loop_table
     rows = {"No mem.": {"model": out / "rl_none_dacapo" / "model"},
-            "CoT-as-mem.": {"model": out / "rl_cot_dacapo" / "model"},
+            **({"CoT-as-mem.": {"model": out / "rl_cot_dacapo" / "model"}} if "cot" in p.modes else {}),
             "AD-Memo": {"model": out / "rl_ours_dacapo" / "model"},
             "AD-Memo + ref. mem.": {"model": out / "rl_ours_dacapo" / "model", "memory_mode": "reference"}}
     closed_loop_table(rows, data, out / "closed_loop", baseline="No mem.", seed=cfg.seed, **p.closed_loop)
@@ -531,15 +546,16 @@ def _seeds_extra(out: Path, seed_rows: dict[str, list[int]], seed: int) -> str:
             + seeds_section(groups, seeds_of, pairs, seed=seed) + "\n\n")
 
 
-def _figures(out: Path, rl_runs: dict, hz: dict, horizons, data: Path) -> None:
+def _figures(out: Path, rl_runs: dict, hz: dict, horizons, data: Path, modes) -> None:
     from admemo.viz.curves import plot_memory_horizon, plot_runs
     plot_runs(rl_runs, out / "rl_curves.png")
     plot_memory_horizon(hz, horizons, out / "memory_horizon.png")
-    _qualitative(out, data)
+    _qualitative(out, data, modes)
 
 
-def _qualitative(out: Path, data: Path) -> None:
-    """Frames at a co-wait moment, memory timeline, and ML trajectories of the three RL models vs GT."""
+def _qualitative(out: Path, data: Path, modes) -> None:
+    """Frames at a co-wait moment, memory timeline, and ML trajectories of the Da Capo models (one per memory mode
+    of the run) vs GT."""
     import logging
 
     from admemo.metrics.predictions import load_predictions
@@ -548,7 +564,8 @@ def _qualitative(out: Path, data: Path) -> None:
 
     clips = list(read_clips(data / "test.parquet"))
     preds = {name: load_predictions(out / "eval" / tag / "predictions_all_keyframes.npz")
-             for name, tag in (("no memory", "rl_none_dacapo"), ("CoT as memory", "rl_cot_dacapo"), ("AD-Memo", "rl_ours_dacapo"))}
+             for name, tag in (("no memory", "rl_none_dacapo"), ("CoT as memory", "rl_cot_dacapo"), ("AD-Memo", "rl_ours_dacapo"))
+             if tag.split("_")[1] in modes}
     # the clip with the longest co-wait; the keyframe is chosen by qualitative_figure (where the rows differ)
     ci = int(np.argmax([c.meta.get("cowait_s", 0) for c in clips]))
     clip = clips[ci]
