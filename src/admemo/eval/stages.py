@@ -166,11 +166,8 @@ def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_second
         missing = [n for n in order if not done(out, n)]
         if missing:  # a worker that died without a word (killed)
             raise RuntimeError(f"reproduce: stages {missing} did not finish; rerun to resume")
-    else:
-        try:
-            _work(out, order, stages, torch.get_num_threads())
-        except _OtherWorkerFailed:  # a FAILED of this very loop is reported by the exception itself
-            raise failure(out) from None
+    else:  # a failing stage raises its own exception here (after writing stages/FAILED)
+        _work(out, order, stages, torch.get_num_threads())
     for c in st.glob("*.claim"):
         c.unlink()
     return order
