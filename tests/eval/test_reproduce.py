@@ -68,6 +68,22 @@ def test_reduced_reproduce(tmp_path):
     assert "GRPO (traj-level reward)" in tables and "Not run in this preset" not in tables
     assert (out / "eval" / "rl_ours_grpo_traj_s1" / "predictions.npz").exists()
     assert "| GRPO (traj-level reward) | 1 |" in tables[tables.index("## RL over seeds"):]
+    # RL continued to 2 steps: every RL run resumes from its 1-step checkpoint, the stages after RL run again
+    from admemo.errors import AdmemoError
+    from admemo.training.common import checkpoint_step, find_checkpoint
+    kw = dict(overrides=ov, workers=1, rl_seeds=(1,), vqa_lams=(1.0, 0.5), sft_seeds=(0, 2), rl_ablations=True)
+    kept = {n: (out / "stages" / f"{n}.done").read_text() for n in ("sft_ours", "eval_sft_ours_reference", "learnability")}
+    redone = {n: (out / "stages" / f"{n}.done").read_text() for n in ("eval_rl_ours_dacapo", "closed_loop", "portability")}
+    longer = reproduce(ReproduceConfig(out=out, rl_steps=2, **kw))
+    assert {n: (out / "stages" / f"{n}.done").read_text() for n in kept} == kept
+    assert all((out / "stages" / f"{n}.done").read_text() != v for n, v in redone.items())
+    for run in ("rl_none_dacapo", "rl_ours_dacapo", "rl_ours_dacapo_s1", "rl_ours_grpo_traj", "rl_ours_dacapo_lam1"):
+        assert checkpoint_step(find_checkpoint(out / run)) == 2, run
+    assert [int(r.split(",")[0]) for r in (out / "rl_ours_dacapo" / "metrics.csv").read_text().splitlines()[1:]] == [1, 2]
+    assert longer["AD-Memo (SFT only)"] == more["AD-Memo (SFT only)"]
+    assert "RL rows: 2 steps" in (out / "tables.md").read_text()
+    with pytest.raises(AdmemoError, match="has 2 RL steps, more than the 1 asked for"):
+        reproduce(ReproduceConfig(out=out, rl_steps=1, **kw))
     # `admemo eval` on a checkpoint of the run reproduces its numbers
     first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]
     r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from admemo.errors import AdmemoError
-from admemo.eval.stages import estimated_seconds, priority_order, run_stages
+from admemo.eval.stages import estimated_seconds, invalidate, priority_order, run_stages
 
 
 def _record(path, name):
@@ -137,3 +137,14 @@ def test_a_bug_keeps_its_traceback_and_is_not_called_bad_input(tmp_path, capfd):
     with pytest.raises(RuntimeError, match=r"stage 'x' failed: ZeroDivisionError: division by zero; .*traceback is above"):
         run_stages(tmp_path, {"x": ([], bug)}, 2)
     assert "Traceback" in capfd.readouterr().err
+
+
+def test_invalidate_removes_the_stage_and_everything_after_it(tmp_path):
+    stages = {"sft": ([], None), "rl": (["sft"], None), "eval_rl": (["rl"], None), "loop": (["rl", "other"], None),
+              "eval_sft": (["sft"], None), "other": ([], None)}
+    (tmp_path / "stages").mkdir()
+    for n in stages:
+        if n != "loop":  # not done yet: nothing to remove
+            (tmp_path / "stages" / f"{n}.done").write_text('{"seconds": 1}')
+    assert invalidate(tmp_path, stages, ["rl"]) == ["rl", "eval_rl"]
+    assert sorted(p.stem for p in (tmp_path / "stages").glob("*.done")) == ["eval_sft", "other", "sft"]

@@ -182,6 +182,13 @@ class ReproduceConfig:
     per row does not cover training-seed variance, which at this scale is as large as the row differences
     (measured, docs/design.md 8e). About 28 min of stage time per seed (standard, 6 epochs: the two SFT runs,
     1136 + 383 s, and their evals, 2026-12-21), run on the two workers, so no preset turns it on."""
+    rl_steps: int | None = None
+    """Optimiser steps of every RL run (None: the preset's ``rl["steps"]``). In a finished run, RL stages trained for
+    fewer steps continue from their checkpoints to this many (RL's learning rate is constant and step s draws its
+    clips from ``[seed, s]``, so that equals an uninterrupted run; tests/training/rl), and every stage after them (the
+    evals of the RL rows, the memory-horizon sweeps, the closed loop, portability) runs again: ``admemo reproduce
+    --preset standard --out runs/standard --rl-steps 20`` takes a finished standard run's RL to 20 steps (docs/design.md
+    8h) without training SFT again. Fewer steps than a finished RL run has are refused."""
     rl_ablations: bool | None = None
     """Run the Table 2 ablations (``Preset.rl_ablations``)? None: the preset's (on in full, off in quick and standard).
     With ``rl_seeds`` their extra seeds cover trajectory-level GRPO too. Stages already done in ``out`` are kept, so
@@ -248,6 +255,8 @@ def preset_of(cfg: ReproduceConfig) -> Preset:
         p = dataclasses.replace(p, sft={**p.sft, "response_order": cfg.response_order})
     if cfg.rl_ablations is not None:
         p = dataclasses.replace(p, rl_ablations=cfg.rl_ablations)
+    if cfg.rl_steps is not None:
+        p = dataclasses.replace(p, rl={**p.rl, "steps": cfg.rl_steps})
     p = dataclasses.replace(p, modes=tuple(p.modes))  # a list from a JSON config
     if not {"none", "ours"} <= set(p.modes) <= {"none", "cot", "ours"} or len(set(p.modes)) != len(p.modes):
         from admemo.errors import AdmemoError
@@ -302,7 +311,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     for mode in p.modes:
         stages[f"sft_{mode}"] = ([], lambda mode=mode: train_sft(mk_sft(
             data=data, out=out / f"sft_{mode}", memory_mode=mode, seed=cfg.seed, window=p.window,
-            skip_invalid=cfg.skip_invalid, **{**p.sft, **sft_init})))
+            skip_invalid=cfg.skip_invalid, resume=True, **{**p.sft, **sft_init})))
     for name, trained, mode, ref_kind in sft_rows:
         ev_stage(out / f"sft_{trained}" / "model", mode, ref_kind, f"sft_{trained}_{mode}", [f"sft_{trained}"])
     if p.memory_use:  # does the agent read its memory? the same model with another clip's memory
@@ -314,7 +323,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         rl_runs[tag] = out / tag
         stages[tag] = ([f"sft_{mode}"], lambda mode=mode, variant=variant, tag=tag: train_rl(mk_rl(
             init=out / f"sft_{mode}" / "model", data=data, out=out / tag, memory_mode=mode, variant=variant,
-            seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, **p.rl)))
+            seed=cfg.seed, window=p.window, skip_invalid=cfg.skip_invalid, resume=True, **p.rl)))
         ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     seed_rows = {v: [cfg.seed, *[s for s in cfg.rl_seeds if s != cfg.seed]] for v in
                  (("dacapo", "grpo_traj") if p.rl_ablations else ("dacapo",))} if cfg.rl_seeds else {}
@@ -323,7 +332,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
         """One more RL run of AD-Memo from its SFT model (``rl_kw`` over the preset's RL fields), and its eval."""
         stages[tag] = (["sft_ours"], lambda: train_rl(mk_rl(
             init=out / "sft_ours" / "model", data=data, out=out / tag, memory_mode="ours", variant=variant,
-            seed=seed, window=p.window, skip_invalid=cfg.skip_invalid, **{**p.rl, **rl_kw})))
+            seed=seed, window=p.window, skip_invalid=cfg.skip_invalid, resume=True, **{**p.rl, **rl_kw})))
         ev_stage(out / tag / "model", "ours", "memory", tag, [tag])
 
     for variant, seeds in seed_rows.items():  # issue 10 item 6: RL rows over several seeds
@@ -335,7 +344,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
             tag = _sft_seed_tag(mode, sd)
             stages[tag] = ([], lambda mode=mode, sd=sd, tag=tag: train_sft(mk_sft(
                 data=data, out=out / tag, memory_mode=mode, seed=sd, window=p.window, skip_invalid=cfg.skip_invalid,
-                **{**p.sft, **sft_init})))
+                resume=True, **{**p.sft, **sft_init})))
             ev_stage(out / tag / "model", mode, "memory", tag, [tag])
     base_lam = mk_rl(init=out, **p.rl).lam
     lams = [lam for lam in dict.fromkeys(cfg.vqa_lams) if lam != base_lam]
@@ -358,6 +367,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     # AD-Memo chain (its SFT is the longest stage: memory-writing samples at c1 > 0 double its samples) on one, the
     # CoT and no-memory chains, the learnability check and the evals around them on the other. The closed loop
     # needs the three Da Capo runs.
+    _continue_rl(out, stages, [n for n in stages if n.startswith("rl_")], p.rl["steps"])
     order = run_stages(out, stages, cfg.lanes)
     for n in ["data"] + (["text"] if p.pretrain is not None else []) + (["perception"] if p.perception is not None else []) + order:
         times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
@@ -415,7 +425,7 @@ def _reproduce_allway(cfg: ReproduceConfig) -> dict:
     _figures(out, rl_runs, hz, p.horizons, data, p.modes)
     wall = time.perf_counter() - t_start
     md = (f"# admemo reproduce --preset {cfg.preset}\n\n## Table 1 analogue (all-way stop, keyframes before the GT stop; "
-          f"95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n{waiting}"
+          f"RL rows: {p.rl['steps']} steps; 95% bootstrap CIs over clips)\n\n{table1}\n\n## Table 2 analogue (Da Capo ablation)\n\n{table2}\n\n{waiting}"
           f"{extra}## Claims: paired differences on the same test clips\n\n{claims}\n\n{phases}"
           f"## Memory itself (fidelity of the written memory; rule-based reader on own / reference memory)\n\n"
           f"{memory}\n\n## Decode success rate\n\n{decode}\n\n## Time per stage (s; {cfg.lanes} lane(s) in parallel)\n\n" +
@@ -486,6 +496,32 @@ def _closed_loop(out: Path, data: Path, p: Preset, cfg: ReproduceConfig) -> None
     except ImportError as e:
         import logging
         logging.getLogger(__name__).warning(f"example episode video skipped: {e}")
+
+
+def _continue_rl(out: Path, stages: dict, rl_stages: list[str], steps: int) -> None:
+    """RL stages done with fewer than ``steps`` steps (their checkpoint's step) run again, continuing from it, and so
+    does every stage after them (:func:`admemo.eval.stages.invalidate`); more steps than ``steps`` are refused."""
+    from admemo.errors import AdmemoError
+    from admemo.eval.stages import done, invalidate
+    from admemo.training.common import checkpoint_step, find_checkpoint
+    short = []
+    for n in rl_stages:
+        if not done(out, n):
+            continue
+        ckpt = find_checkpoint(out / n)
+        if ckpt is None:
+            raise AdmemoError(f"reproduce: {out / n}: stage {n!r} is done but has no complete checkpoint, so its step "
+                              f"count is unknown; remove its stages/{n}.done to train it again")
+        have = checkpoint_step(ckpt)
+        if have > steps:
+            raise AdmemoError(f"reproduce: {out / n} has {have} RL steps, more than the {steps} asked for; use another "
+                              "--out (RL cannot be shortened)")
+        if have < steps:
+            short.append(n)
+    if short:
+        again = invalidate(out, stages, short)
+        print(f"[reproduce] RL to {steps} steps: continuing {short}; running again after them: "
+              f"{[n for n in again if n not in short]}", flush=True)
 
 
 MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)", "CoT mem. (SFT only)")

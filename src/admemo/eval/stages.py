@@ -94,6 +94,25 @@ def priority_order(stages: Stages, seconds=estimated_seconds) -> list[str]:
     return sorted(stages, key=lambda n: (-lvl(n), index[n]))
 
 
+def invalidate(out: Path, stages: Stages, names) -> list[str]:
+    """Remove the ``.done`` markers of ``names`` and of every stage that needs one of them (transitively), so that
+    :func:`run_stages` runs them again; returns the stages whose marker was removed, in the dict's order."""
+    needed_by: dict[str, list[str]] = {n: [] for n in stages}
+    for n, (deps, _) in stages.items():
+        for d in deps:
+            needed_by.setdefault(d, []).append(n)
+    todo, hit = list(names), set()
+    while todo:
+        n = todo.pop()
+        if n not in hit:
+            hit.add(n)
+            todo.extend(needed_by.get(n, []))
+    removed = [n for n in stages if n in hit and done(out, n)]
+    for n in removed:
+        (out / "stages" / f"{n}.done").unlink()
+    return removed
+
+
 class _OtherWorkerFailed(Exception):
     """Another worker wrote stages/FAILED: take no new stage."""
 
