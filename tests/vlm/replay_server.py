@@ -97,6 +97,12 @@ class ReplayServer:
                     r = srv._pick(body) if self.path.endswith("/chat/completions") else Reply({"error": "no route"}, 404)
                 try:
                     time.sleep(r.delay_s)
+                finally:
+                    # no longer in flight once the reply starts: the client may free its slot and send the next
+                    # request as soon as it has the reply, before this thread would run a later decrement
+                    with srv._lock:
+                        srv.in_flight -= 1
+                try:
                     data = (r.body if isinstance(r.body, str) else json.dumps(r.body)).encode()
                     self.send_response(r.status)
                     self.send_header("Content-Type", "application/json")
@@ -107,9 +113,6 @@ class ReplayServer:
                     self.wfile.write(data)
                 except (BrokenPipeError, ConnectionResetError):
                     pass  # the client gave up (timeout)
-                finally:
-                    with srv._lock:
-                        srv.in_flight -= 1
 
             def log_message(self, *a):
                 pass
