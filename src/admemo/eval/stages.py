@@ -20,7 +20,8 @@ change its result (each stage seeds itself and runs on one thread).
 A failing stage writes ``OUT/stages/FAILED`` (JSON: stage, one-line error, whether it is bad input — an
 :class:`~admemo.errors.AdmemoError`); the other workers finish the stage they run (its work is kept) and take no
 new one; :func:`run_stages` then raises :func:`failure` (one line for bad input, the traceback above for a bug).
-Claims are cleared when a run starts: two runs must not share one ``OUT``.
+Claims are cleared when a run starts: two runs must not share one ``OUT``. :func:`invalidate` removes the markers of
+some stages and of everything after them, so that a rerun redoes them (``admemo reproduce --rl-steps``).
 """
 
 from __future__ import annotations
