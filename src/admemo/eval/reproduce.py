@@ -514,8 +514,8 @@ def _continue_rl(out: Path, stages: dict, rl_stages: list[str], steps: int) -> N
                               f"count is unknown; remove its stages/{n}.done to train it again")
         have = checkpoint_step(ckpt)
         if have > steps:
-            raise AdmemoError(f"reproduce: {out / n} has {have} RL steps, more than the {steps} asked for; use another "
-                              "--out (RL cannot be shortened)")
+            raise AdmemoError(f"reproduce: {out / n} has {have} RL steps, more than the {steps} asked for (RL cannot be "
+                              f"shortened): pass --rl-steps {have} to keep it, or use another --out")
         if have < steps:
             short.append(n)
     if short:

@@ -70,15 +70,23 @@ def run_stage(out: Path, name: str, fn, times: dict) -> None:
     print(f"[reproduce] {name}: {times[name]:.1f} s", flush=True)
 
 
+def _needed_by(stages: Stages) -> dict[str, list[str]]:
+    """Stage name -> the stages that list it as a dependency."""
+    needed_by: dict[str, list[str]] = {n: [] for n in stages}
+    for n, (deps, _) in stages.items():
+        for d in deps:
+            needed_by.setdefault(d, []).append(n)
+    return needed_by
+
+
 def priority_order(stages: Stages, seconds=estimated_seconds) -> list[str]:
     """Stage names by decreasing level (``seconds(name)`` plus the largest level of the stages that need it); ties
     keep the dict's order. Raises ValueError on a dependency that is not a stage, or on a cycle."""
-    needed_by: dict[str, list[str]] = {n: [] for n in stages}
     for n, (deps, _) in stages.items():
         for d in deps:
             if d not in stages:
                 raise ValueError(f"stage {n!r} needs {d!r}, which is not a stage of this run")
-            needed_by[d].append(n)
+    needed_by = _needed_by(stages)
     level: dict[str, float] = {}
     visiting: set[str] = set()
 
@@ -98,10 +106,7 @@ def priority_order(stages: Stages, seconds=estimated_seconds) -> list[str]:
 def invalidate(out: Path, stages: Stages, names) -> list[str]:
     """Remove the ``.done`` markers of ``names`` and of every stage that needs one of them (transitively), so that
     :func:`run_stages` runs them again; returns the stages whose marker was removed, in the dict's order."""
-    needed_by: dict[str, list[str]] = {n: [] for n in stages}
-    for n, (deps, _) in stages.items():
-        for d in deps:
-            needed_by.setdefault(d, []).append(n)
+    needed_by = _needed_by(stages)
     todo, hit = list(names), set()
     while todo:
         n = todo.pop()
