@@ -599,9 +599,8 @@ def _qualitative(out: Path, data: Path, modes) -> None:
     from admemo.viz.clip_figure import most_likely_trajectories, qualitative_figure
 
     clips = list(read_clips(data / "test.parquet"))
-    preds = {name: load_predictions(out / "eval" / tag / "predictions_all_keyframes.npz")
-             for name, tag in (("no memory", "rl_none_dacapo"), ("CoT as memory", "rl_cot_dacapo"), ("AD-Memo", "rl_ours_dacapo"))
-             if tag.split("_")[1] in modes}
+    preds = {name: load_predictions(out / "eval" / f"rl_{mode}_dacapo" / "predictions_all_keyframes.npz")
+             for name, mode in (("no memory", "none"), ("CoT as memory", "cot"), ("AD-Memo", "ours")) if mode in modes}
     # the clip with the longest co-wait; the keyframe is chosen by qualitative_figure (where the rows differ)
     ci = int(np.argmax([c.meta.get("cowait_s", 0) for c in clips]))
     clip = clips[ci]
