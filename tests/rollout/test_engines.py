@@ -12,6 +12,8 @@ copy of the model loaded from the directory (the hf backend with the request's s
 of prompts, images, sampling parameters, stop tokens, log-probs and weights is what is tested.
 """
 
+import gc
+import os
 import subprocess
 import sys
 import types
@@ -30,15 +32,18 @@ LLM_KEYS = {"tensor_parallel_size", "dtype", "gpu_memory_utilization", "max_mode
 
 
 @pytest.fixture(autouse=True)
-def _restore_environment():
-    """The vLLM engine sets RANK / WORLD_SIZE / MASTER_PORT for vLLM's in-process launcher (as a real run needs);
-    here they must not leak into later tests' subprocesses (a 1-process `train sft` would then start a process group
-    on that port)."""
-    import os
-    saved = dict(os.environ)
+def _no_launcher_environment(monkeypatch):
+    """Each test starts as a process no launcher started, and must leave no launcher variable behind: the engine
+    removes the ones it adds when closed or collected (a leak once made a later 1-process ``train sft`` start a
+    process group on a used port)."""
+    from admemo.rollout.vllm_engine import LAUNCHER_VARS
+    for k in LAUNCHER_VARS:
+        monkeypatch.delenv(k, raising=False)
     yield
-    os.environ.clear()
-    os.environ.update(saved)
+    gc.collect()
+    leaked = {k: os.environ.pop(k) for k in LAUNCHER_VARS if k in os.environ}
+    assert not leaked, f"launcher variables outlived the engine: {leaked}"
+
 
 @dataclass
 class Logprob:
@@ -184,6 +189,47 @@ def test_vllm_engine_pushes_weights_by_hf_name_after_an_update(vllm_double, hf_d
     assert after.ids == mine.ids and np.allclose(after.logps, mine.logps, atol=1e-5)
     assert not np.allclose(before.logps[:1], mine.logps[:1], atol=1e-4) or before.ids != mine.ids
     assert llm.resets == 1 and llm.sleeps >= 3 and llm.wakes >= 3  # asleep between uses, awake for each
+
+
+def test_vllm_engine_scopes_the_launcher_variables_to_its_lifetime(vllm_double, hf_dir):
+    from admemo.models.loading import load_policy
+    from admemo.rollout.engines import make_engine
+    from admemo.rollout.vllm_engine import LAUNCHER_VARS
+    policy = load_policy(hf_dir)
+    eng = make_engine("vllm", policy, model_dir=hf_dir)
+    assert {k: os.environ[k] for k in ("RANK", "LOCAL_RANK", "WORLD_SIZE")} == {"RANK": "0", "LOCAL_RANK": "0",
+                                                                               "WORLD_SIZE": "1"}
+    assert int(os.environ["MASTER_PORT"]) > 0
+    eng.close()
+    assert not set(LAUNCHER_VARS) & set(os.environ)  # absent before: absent again
+    eng.close()  # idempotent
+    with make_engine("vllm", policy, model_dir=hf_dir):  # a with block: the same
+        assert "MASTER_PORT" in os.environ
+    assert not set(LAUNCHER_VARS) & set(os.environ)
+    make_engine("vllm", policy, model_dir=hf_dir)  # never closed: collected, the variables go with it
+    gc.collect()
+    assert not set(LAUNCHER_VARS) & set(os.environ)
+    # a launcher's own variables (torchrun) are kept as they were, the missing one is added and removed
+    launched = {"RANK": "3", "LOCAL_RANK": "1", "WORLD_SIZE": "8", "MASTER_ADDR": "10.0.0.1"}
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in launched.items():
+            mp.setenv(k, v)
+        with make_engine("vllm", policy, model_dir=hf_dir):
+            assert {k: os.environ[k] for k in launched} == launched and "MASTER_PORT" in os.environ
+        assert {k: os.environ.get(k) for k in LAUNCHER_VARS} == {**launched, "MASTER_PORT": None}
+
+
+def test_vllm_engine_restores_the_environment_when_vllm_fails_to_start(vllm_double, hf_dir, monkeypatch):
+    from admemo.models.loading import load_policy
+    from admemo.rollout.engines import make_engine
+    from admemo.rollout.vllm_engine import LAUNCHER_VARS
+
+    def broken(*a, **kw):
+        raise RuntimeError("no GPU")
+    monkeypatch.setattr(vllm_double, "LLM", broken)
+    with pytest.raises(RuntimeError, match="no GPU"):
+        make_engine("vllm", load_policy(hf_dir), model_dir=hf_dir)
+    assert not set(LAUNCHER_VARS) & set(os.environ)
 
 
 def test_hf_backend_request_seeds_are_batch_independent():

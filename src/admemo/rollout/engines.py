@@ -3,7 +3,8 @@
 An engine has ``generate`` with :meth:`Policy.generate <admemo.models.base.Policy.generate>`'s signature
 (prompts with frames, temperature, top-p, max new tokens, stop strings, one generator or per-request seeds) and
 ``sync_weights(weights)``, which takes the trainer's current weights (``(name, tensor)`` pairs, the policy's
-``state_dict`` names) after each optimiser update. Prompts, parsing, rewards and advantages do not depend on the
+``state_dict`` names) after each optimiser update, and ``close()``, which releases what the engine holds on the
+process (the vllm engine's launcher variables; nothing for hf). Prompts, parsing, rewards and advantages do not depend on the
 engine.
 
 - ``hf`` (:class:`HFEngine`): the policy's own batched ``generate`` (tiny and hf backends). Colocated with the
@@ -31,6 +32,8 @@ class RolloutEngine(Protocol):
 
     def sync_weights(self, weights: Iterable[tuple[str, torch.Tensor]]) -> None: ...
 
+    def close(self) -> None: ...
+
 
 class HFEngine:
     """``hf``: ``policy.generate`` (batched, KV cache; the image encoding of a clip step shared by its K prompts)."""
@@ -55,6 +58,9 @@ class HFEngine:
         if missing or unexpected:
             raise AdmemoError(f"hf engine: weights do not match the inference copy (missing {missing[:5]}, "
                               f"unexpected {unexpected[:5]})")
+
+    def close(self) -> None:
+        """Nothing to release: the policy belongs to the caller."""
 
 
 def make_engine(name: str, policy, model_dir=None, colocated: bool = True, **vllm_kw) -> RolloutEngine:

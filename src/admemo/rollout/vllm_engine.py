@@ -30,12 +30,20 @@ name with ``llm.llm_engine.model_executor.driver_worker.model_runner.model.load_
 colocate path; vLLM's model maps HF names itself), then ``llm.reset_prefix_cache()``. With ``sleep=True`` the
 engine sleeps between generations (``llm.sleep(level=1)``: weights to CPU, KV cache freed) and wakes up
 (``llm.wake_up()``) before a push or a generation. ``vllm`` is imported when an engine is built, never before.
+
+Launcher variables: a process that no launcher started has no ``RANK`` / ``LOCAL_RANK`` / ``WORLD_SIZE`` /
+``MASTER_ADDR`` / ``MASTER_PORT``, which vLLM's external launcher reads. The engine sets the missing ones (one
+process, a free port) for its own lifetime only: :meth:`VLLMEngine.close` (also the end of a ``with`` block, or the
+engine being garbage-collected) removes the ones it added, so later code in the process (a 1-process ``train sft``
+started afterwards, a subprocess inheriting the environment) does not take itself for a launched rank. Variables
+that were already set (``torchrun``) are never touched.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +68,28 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def launcher_env() -> None:
-    """The torch.distributed variables vLLM's external launcher reads, for a process no launcher started (as TRL)."""
-    for k, v in (("RANK", "0"), ("LOCAL_RANK", "0"), ("WORLD_SIZE", "1"), ("MASTER_ADDR", "127.0.0.1")):
-        os.environ.setdefault(k, v)
-    os.environ.setdefault("MASTER_PORT", str(_free_port()))
+LAUNCHER_VARS = ("RANK", "LOCAL_RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT")
+
+
+def launcher_env() -> dict[str, str]:
+    """Set the torch.distributed variables vLLM's external launcher reads that are missing (one process, as TRL does).
+
+    Returns the variables it added with their values (those already set are left as they are), for
+    :func:`restore_launcher_env`."""
+    defaults = {"RANK": "0", "LOCAL_RANK": "0", "WORLD_SIZE": "1", "MASTER_ADDR": "127.0.0.1"}
+    added = {}
+    for k in LAUNCHER_VARS:
+        if k not in os.environ:
+            added[k] = os.environ[k] = defaults[k] if k in defaults else str(_free_port())
+    return added
+
+
+def restore_launcher_env(added: dict[str, str]) -> None:
+    """Remove the variables :func:`launcher_env` added (those someone has since changed are kept: not ours any more)."""
+    for k, v in added.items():
+        if os.environ.get(k) == v:
+            del os.environ[k]
+    added.clear()
 
 
 def hf_name(name: str) -> str | None:
@@ -82,7 +107,8 @@ def hf_name(name: str) -> str | None:
 
 
 class VLLMEngine:
-    """See the module docstring."""
+    """See the module docstring. The launcher variables it adds last until :meth:`close` (or ``with`` exit, or
+    garbage collection); call ``close`` when done so they do not outlive the engine."""
 
     name = "vllm"
 
@@ -94,14 +120,32 @@ class VLLMEngine:
         vllm = import_vllm()
         self.policy, self.vllm, self.sleep = policy, vllm, sleep
         self.stop_cache: dict = {}
-        launcher_env()
-        self.llm = vllm.LLM(model=str(Path(model_dir)), tensor_parallel_size=1, dtype=dtype,
-                            gpu_memory_utilization=gpu_memory_utilization, max_model_len=max_model_len,
-                            enable_sleep_mode=sleep, distributed_executor_backend="external_launcher", seed=seed,
-                            logprobs_mode="processed_logprobs", limit_mm_per_prompt={"image": max_images}, **llm_kwargs)
+        self._added_env = launcher_env()
+        # restores the environment when the engine is collected without close(); the callback holds no reference to self
+        self._finalizer = weakref.finalize(self, restore_launcher_env, self._added_env)
+        try:
+            self.llm = vllm.LLM(model=str(Path(model_dir)), tensor_parallel_size=1, dtype=dtype,
+                                gpu_memory_utilization=gpu_memory_utilization, max_model_len=max_model_len,
+                                enable_sleep_mode=sleep, distributed_executor_backend="external_launcher", seed=seed,
+                                logprobs_mode="processed_logprobs", limit_mm_per_prompt={"image": max_images},
+                                **llm_kwargs)
+        except BaseException:
+            self._finalizer()
+            raise
         self._awake = True
         if sleep:
             self._sleep()
+
+    # -- lifetime -----------------------------------------------------------------------------
+    def close(self) -> None:
+        """End the engine's hold on the process: the launcher variables it added are removed (idempotent)."""
+        self._finalizer()
+
+    def __enter__(self) -> VLLMEngine:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     # -- requests -----------------------------------------------------------------------------
     def request(self, prompt) -> dict:

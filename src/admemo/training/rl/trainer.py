@@ -312,56 +312,59 @@ def train_rl(cfg: RLConfig) -> Path:
                              sleep=cfg.vllm_sleep, seed=env.rank)
     else:
         engine = make_engine("hf", model if infer is None else infer, colocated=infer is None)
-    step = 0
-    if resuming:
-        st = load_trainer_state(ckpt)
-        if sharded:
-            dck.load_sharded(ckpt, model, opt)
-        else:
-            opt.load_state_dict(st["optimizer"])
-        step = st["step"]
-        set_rng_state(st["rng"])
-    lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
-    save_sharded = cfg.dist.sharded_checkpoints() or lora is not None
-    logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if env.main else None
-    if env.main:
-        save_config(cfg.out / "rl_config.json", cfg, command="train rl")
-    bar = tqdm(total=cfg.steps, initial=step, desc=f"rl[{cfg.variant}/{cfg.memory_mode}]", disable=not env.main)
-    while step < cfg.steps:
-        t0 = time.perf_counter()
-        rng = np.random.default_rng([cfg.seed, step])
-        batch = [clips[i] for i in rng.choice(len(clips), min(cfg.clips_per_step, len(clips)), replace=False)]
-        seed = int(rng.integers(2**31))
-        mine = rank_share(len(batch), env)  # a clip's K rollouts stay together on one rank
-        if not getattr(engine, "colocated", False):
-            engine.sync_weights(par.named_weights())  # the weights of the last update, before this step's rollouts
-        model.eval()
-        res = run_rollouts(model, spec, [batch[i] for i in mine], cfg.k, cfg.temperature, cfg.top_p,
-                           None if cfg.sampling_seeds == "per_request" else torch.Generator().manual_seed(seed),
-                           cfg.max_new_tokens, engine=engine, seed=seed if cfg.sampling_seeds == "per_request" else None)
-        t_roll = time.perf_counter() - t0
-        rows, pos, total = _step_rows(res, cfg, env, mine)
-        n_score = padded_count(env, -(-len(rows) // cfg.micro_batch)) if fsdp else None
-        old = _score_rows(par, rows, cfg.micro_batch, cfg.temperature, n_score)
-        refs = _score_rows(ref_par, rows, cfg.micro_batch, cfg.temperature, n_score)
-        model.train()
-        stats = {"loss": 0.0, "kl": 0.0, "clip_frac": 0.0, "grad_norm": 0.0}
-        n_updates = _update(par, opt, cfg, env, rows, pos, total, old, refs, stats, step) if total else 0
-        stats["grad_norm"] /= max(1, n_updates)
-        stats.update(zip(("loss", "kl", "clip_frac"), all_sum(env, [stats["loss"], stats["kl"], stats["clip_frac"]])))
-        step += 1
-        m = _step_metrics(res, env)
-        if logger:
-            logger.log(step, {**stats, **{k: v for k, v in m.items() if k != "records"},
-                              "rollouts_per_s": m["records"] / t_roll, "step_s": time.perf_counter() - t0})
-        bar.update(1)
-        if step % cfg.save_every == 0 or step == cfg.steps:
-            check_weights("train rl", step, cfg.out, model)  # never a checkpoint of NaN weights
-            if save_sharded:
-                dck.save_sharded(cfg.out, model, opt, None, step, {"variant": cfg.variant}, env, lora)
-            elif env.main:
-                save_checkpoint(cfg.out, model, opt, None, step, {"variant": cfg.variant})
-    bar.close()
+    try:  # the engine is closed however the loop ends (the vllm engine's launcher variables end with it)
+        step = 0
+        if resuming:
+            st = load_trainer_state(ckpt)
+            if sharded:
+                dck.load_sharded(ckpt, model, opt)
+            else:
+                opt.load_state_dict(st["optimizer"])
+            step = st["step"]
+            set_rng_state(st["rng"])
+        lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
+        save_sharded = cfg.dist.sharded_checkpoints() or lora is not None
+        logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if env.main else None
+        if env.main:
+            save_config(cfg.out / "rl_config.json", cfg, command="train rl")
+        bar = tqdm(total=cfg.steps, initial=step, desc=f"rl[{cfg.variant}/{cfg.memory_mode}]", disable=not env.main)
+        while step < cfg.steps:
+            t0 = time.perf_counter()
+            rng = np.random.default_rng([cfg.seed, step])
+            batch = [clips[i] for i in rng.choice(len(clips), min(cfg.clips_per_step, len(clips)), replace=False)]
+            seed = int(rng.integers(2**31))
+            mine = rank_share(len(batch), env)  # a clip's K rollouts stay together on one rank
+            if not getattr(engine, "colocated", False):
+                engine.sync_weights(par.named_weights())  # the weights of the last update, before this step's rollouts
+            model.eval()
+            res = run_rollouts(model, spec, [batch[i] for i in mine], cfg.k, cfg.temperature, cfg.top_p,
+                               None if cfg.sampling_seeds == "per_request" else torch.Generator().manual_seed(seed),
+                               cfg.max_new_tokens, engine=engine, seed=seed if cfg.sampling_seeds == "per_request" else None)
+            t_roll = time.perf_counter() - t0
+            rows, pos, total = _step_rows(res, cfg, env, mine)
+            n_score = padded_count(env, -(-len(rows) // cfg.micro_batch)) if fsdp else None
+            old = _score_rows(par, rows, cfg.micro_batch, cfg.temperature, n_score)
+            refs = _score_rows(ref_par, rows, cfg.micro_batch, cfg.temperature, n_score)
+            model.train()
+            stats = {"loss": 0.0, "kl": 0.0, "clip_frac": 0.0, "grad_norm": 0.0}
+            n_updates = _update(par, opt, cfg, env, rows, pos, total, old, refs, stats, step) if total else 0
+            stats["grad_norm"] /= max(1, n_updates)
+            stats.update(zip(("loss", "kl", "clip_frac"), all_sum(env, [stats["loss"], stats["kl"], stats["clip_frac"]])))
+            step += 1
+            m = _step_metrics(res, env)
+            if logger:
+                logger.log(step, {**stats, **{k: v for k, v in m.items() if k != "records"},
+                                  "rollouts_per_s": m["records"] / t_roll, "step_s": time.perf_counter() - t0})
+            bar.update(1)
+            if step % cfg.save_every == 0 or step == cfg.steps:
+                check_weights("train rl", step, cfg.out, model)  # never a checkpoint of NaN weights
+                if save_sharded:
+                    dck.save_sharded(cfg.out, model, opt, None, step, {"variant": cfg.variant}, env, lora)
+                elif env.main:
+                    save_checkpoint(cfg.out, model, opt, None, step, {"variant": cfg.variant})
+        bar.close()
+    finally:
+        engine.close()
     if logger:
         logger.close()
     if report.count and env.main:
