@@ -9,8 +9,10 @@ is removed and an OSError becomes :class:`OutputError` naming the target.
 >>> with atomic_output(path) as tmp:     # doctest: +SKIP
 ...     fig.savefig(tmp)                 # the suffix is kept, so savefig still picks PNG
 
-:func:`write_json` is the library's JSON writer for output files: strict JSON (``NaN`` / ``inf`` are not JSON,
-so they are written as ``null``; numpy scalars and arrays as numbers and lists), atomic like the rest.
+:func:`write_json` is the library's one JSON writer for output files (metrics, reports, manifests): strict JSON
+(``NaN`` / ``inf`` are not JSON, so they are written as ``null``; numpy scalars and arrays as numbers and lists),
+atomic like the rest; :func:`write_jsonl` the same, one object per line. A reader doing arithmetic on a value read
+back takes ``null`` as "no number" explicitly: :func:`num` turns it into NaN (``math.isfinite`` / ``fmt`` then say N/A).
 
 >>> strict_json({"acc": float("nan"), "n": np.int64(3), "ci": np.array([0.5, np.inf])})
 {'acc': None, 'n': 3, 'ci': [0.5, None]}
@@ -105,3 +107,13 @@ def strict_json(v):
 def write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> None:
     """``obj`` as strict JSON (NaN / inf as null), written atomically."""
     write_text(path, json.dumps(strict_json(obj), indent=indent, allow_nan=False))
+
+
+def write_jsonl(path: str | os.PathLike, rows) -> None:
+    """One strict JSON object per line (NaN / inf as null), written atomically."""
+    write_text(path, "".join(json.dumps(strict_json(r), allow_nan=False) + "\n" for r in rows))
+
+
+def num(v) -> float:
+    """A number read back from a file :func:`write_json` wrote: ``None`` (a NaN / inf, or no value) as NaN."""
+    return math.nan if v is None else float(v)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import tyro
 
 from admemo import checks
+from admemo.atomic import write_json
 from admemo.metrics.core import MetricsConfig
 from admemo.metrics.predictions import load_predictions, metrics_from_predictions
 from admemo.metrics.table import markdown_table
@@ -39,6 +39,6 @@ class MetricsCmd:
         res, cis = metrics_from_predictions(d, self.metrics, self.bootstrap, self.seed)
         print(markdown_table({self.name: res}, cis={self.name: cis} if cis else None))
         out = self.out or self.predictions.with_name(self.predictions.name.removesuffix(".npz") + ".metrics.json")
-        out.write_text(json.dumps({"metrics": res, "ci95": cis}, indent=2))
+        write_json(out, {"metrics": res, "ci95": cis})
         print(f"wrote {out}")
         return res

@@ -179,7 +179,8 @@ def summarize(metrics: list[dict], clip_ids: list[str], n_boot: int = 1000, seed
 def markdown_row(name: str, summary: dict) -> str:
     cells = []
     for key, _ in COLUMNS:
-        v, (lo, hi) = summary[key]["value"], summary[key]["ci95"]
+        # None: a NaN as metrics.json holds it (strict JSON)
+        v, (lo, hi) = atomic.num(summary[key]["value"]), map(atomic.num, summary[key]["ci95"])
         k = 1.0 if key in ("score", "time_to_clear_s") else 100.0
         if not np.isfinite(v):
             cells.append("N/A")
@@ -276,5 +277,5 @@ def closed_loop_table(rows: dict[str, dict], data: Path, out: Path, baseline: st
         text += "\n\n" + difference_table(aligned, pairs, metrics, common.get("bootstrap", 1000), common.get("seed", 0),
                                           rates=set(RATES) - {"score"})
     (out / "closed_loop.md").write_text(text + "\n")
-    (out / "closed_loop.json").write_text(json.dumps(res, indent=2))
+    atomic.write_json(out / "closed_loop.json", res)
     return text, res

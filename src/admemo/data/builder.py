@@ -43,6 +43,7 @@ import numpy as np
 from tqdm import tqdm
 
 from admemo import runid
+from admemo.atomic import write_json
 from admemo.data.card import write_card
 from admemo.data.splits import SPLIT_NAMES, dev_assignment, split_sizes, test_seed_of, write_splits
 from admemo.errors import AdmemoError, StopRun
@@ -301,9 +302,7 @@ def finalise(recipe: Recipe, cfg, shards: list[int], skipped: dict, tcfg, test_s
     manifest = {"clips": cfg.clips, "seed": cfg.seed, "test_seed": tcfg.seed, "splits": counts, "skipped": skipped,
                 "attempted": len(shards) * cfg.shard_size, "test_skipped": test_skipped,
                 "test_attempted": len(test_shards) * cfg.shard_size, **recipe.manifest(cfg)}
-    tmp = cfg.out / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2))
-    os.replace(tmp, cfg.out / "manifest.json")
+    write_json(cfg.out / "manifest.json", manifest)
     write_card(cfg.out, manifest)  # README.md: dataset card, so datasets.load_dataset(out) gives the four splits
     summary = JobSummary(recipe.name)
     for name in counts:

@@ -51,7 +51,8 @@ from admemo.models.registry import check_frame_sizes
 from admemo.rollout.engine import run_rollouts
 from admemo.schema.clip import DT_S, FUTURE_STEPS, Clip, world_of
 from admemo.schema.io import SkipReport, check_disjoint_splits, read_clips
-from admemo.training.common import environment, write_json, write_jsonl
+from admemo.atomic import write_json, write_jsonl
+from admemo.training.common import environment
 
 log = logging.getLogger(__name__)
 

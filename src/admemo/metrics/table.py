@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from admemo.atomic import num
+
 COLUMNS = [  # key, header, is a rate (shown in %)
     ("min_ade", "minADE ↓", False), ("avg_ade", "Avg. ADE ↓", False), ("ml_ade", "ML. ADE ↓", False),
     ("min_fde", "minFDE ↓", False), ("avg_fde", "Avg. FDE ↓", False), ("ml_fde", "ML. FDE ↓", False),
@@ -24,10 +26,13 @@ RATE_KEYS = frozenset(k for k, _, rate in COLUMNS if rate)
 """Metrics shown in % (differences of them in percentage points)."""
 
 
-def fmt(v: float, rate: bool, ci: tuple[float, float] | None = None) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
+def fmt(v: float | None, rate: bool, ci: tuple[float | None, float | None] | None = None) -> str:
+    """A metric (and its CI) as a table cell; None (a NaN read back from strict JSON) or NaN is N/A."""
+    v = num(v)
+    if math.isnan(v):
         return "N/A"
     s = f"{100 * v:.2f}%" if rate else f"{v:.3f}"
+    ci = None if ci is None else tuple(num(c) for c in ci)
     if ci is not None and not any(math.isnan(c) for c in ci):
         lo, hi = ci
         s += f" [{100 * lo:.1f}, {100 * hi:.1f}]" if rate else f" [{lo:.3f}, {hi:.3f}]"

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from admemo.atomic import write_json
+
 log = logging.getLogger(__name__)
 
 EVAL_FILE = "eval_results.json"
@@ -189,7 +191,7 @@ def record_eval(model_dir: str | Path, out_dir: str | Path, summary: dict, name:
         with _locked(model_dir):
             evals = _read_evals(model_dir)
             evals[rel] = entry
-            _atomic_write(model_dir / EVAL_FILE, json.dumps(evals, indent=2))
+            write_json(model_dir / EVAL_FILE, evals)
             write_model_card(model_dir)
     except OSError as e:
         log.warning("%s: model card not updated with this evaluation (%s)", model_dir, e)

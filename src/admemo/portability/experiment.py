@@ -34,7 +34,6 @@ trained on both memory wordings (the paper's VLM on neither).
 from __future__ import annotations
 
 import itertools
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +41,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from admemo.atomic import write_json
 from admemo.errors import AdmemoError
 from admemo.portability.answerers import RuleReader, TextAnswerer
 
@@ -283,7 +283,7 @@ def portability(cfg: PortabilityConfig) -> dict:
     report["table"] = table(report)
     if cfg.out is not None:
         Path(cfg.out).mkdir(parents=True, exist_ok=True)
-        (Path(cfg.out) / "portability.json").write_text(json.dumps(report, indent=2))
+        write_json(Path(cfg.out) / "portability.json", report)
         (Path(cfg.out) / "portability.md").write_text(report["table"] + "\n")
     print(report["table"])
     return report

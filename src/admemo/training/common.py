@@ -1,10 +1,10 @@
 """Shared training plumbing: the full-format checkpoint (atomic, resumable; its directory files and RNG state in
-:mod:`admemo.checkpoints`), the run environment, metric logging, JSON outputs (the LR schedule is transformers')."""
+:mod:`admemo.checkpoints`), the run environment, metric logging (the LR schedule is transformers'). JSON outputs are
+written by :func:`admemo.atomic.write_json`."""
 
 from __future__ import annotations
 
 import csv
-import json
 import os
 from pathlib import Path
 
@@ -14,6 +14,9 @@ import torch
 from admemo.checkpoints import (CHECKPOINT_MARKER, _promote, _remove_dir, checkpoint_step,  # noqa: F401
                                 find_checkpoint, load_trainer_state, rng_state, save_trainer_state, seed_everything,
                                 set_rng_state)
+# the library's one JSON writer (strict JSON, atomic): the checkpoint marker; also imported from here by callers
+# not yet moved to admemo.atomic
+from admemo.atomic import write_json  # noqa: F401
 
 ENV_PACKAGES = ("admemo", "torch", "transformers", "tokenizers", "numpy", "safetensors", "pyarrow", "pillow")
 
@@ -117,25 +120,3 @@ class MetricLogger:
     def close(self) -> None:
         if self._tb:
             self._tb.close()
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    """Write to a temporary file first, then rename: a crash leaves the old file or none; an OSError (disk
-    full) is an error naming the file, with the temporary file removed."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        from admemo.atomic import output_error
-        raise output_error(path, e) from e
-
-
-def write_json(path: Path, obj) -> None:
-    _write_text_atomic(path, json.dumps(obj, indent=2))
-
-
-def write_jsonl(path: Path, rows) -> None:
-    """One JSON object per line (atomic, like :func:`write_json`)."""
-    _write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))

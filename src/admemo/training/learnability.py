@@ -37,7 +37,7 @@ from admemo.curation.reading import read_answer, read_option
 from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
 from admemo.schema.clip import world_of
 from admemo.schema.io import read_clips
-from admemo.training.common import write_json
+from admemo.atomic import write_json
 from admemo.training.sft import SFTConfig, build_model, spec_for
 
 

@@ -68,6 +68,7 @@ from transformers import get_cosine_with_min_lr_schedule_with_warmup
 from admemo import runid
 from admemo.agent.grammar import TRAJ_START, parse_answer, parse_driving, render_driving, render_memory_block
 from admemo.agent.prompts import STOP, AgentSpec, build_vqa, driving_text, mcq_target
+from admemo.atomic import write_json
 from admemo.configfile import config_to_dict, save_config
 from admemo.curation.allway import VehicleEvents, arrival_mcq, cot_text, state_at
 from admemo.curation.memory import EGO, ROLES, entry_age_s, format_entry, vehicle_name
@@ -75,7 +76,7 @@ from admemo.models.base import PromptInput
 from admemo.schema.clip import MCQ
 from admemo.training.guards import check_finite, check_weights
 from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
-                                    seed_everything, set_rng_state, write_json)
+                                    seed_everything, set_rng_state)
 
 log = logging.getLogger(__name__)
 

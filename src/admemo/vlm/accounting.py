@@ -14,10 +14,11 @@ re-run reports what the cache saved.
 
 from __future__ import annotations
 
-import json
 import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from admemo.atomic import write_json
 
 
 @dataclass(frozen=True)
@@ -108,4 +109,4 @@ class Accounting:
         """``{"totals": ..., "calls": [...]}`` as JSON (no request content, no key)."""
         with self._lock:
             calls = [asdict(c) for c in self.calls]
-        Path(path).write_text(json.dumps({"totals": self.totals(), "calls": calls}, indent=1))
+        write_json(path, {"totals": self.totals(), "calls": calls}, indent=1)

@@ -33,6 +33,7 @@ import numpy as np
 from tqdm import tqdm
 
 from admemo import checks
+from admemo.atomic import write_json
 from admemo.data.allway import SPLITS, _done_shard, _write_error
 from admemo.data.pai.convert import convert_clip
 from admemo.data.pai.layout import PaiDataset, PaiSkip
@@ -276,9 +277,7 @@ def _finalise(cfg: PaiConfig, jobs: list, results: list) -> dict:
                 "width": cfg.width, "curate": cfg.curate, "max_gap_s": cfg.max_gap_s, "seed": cfg.seed,
                 "vlm_model": cfg.vlm_model if cfg.vlm_url else None}
     for name, obj in (("manifest.json", manifest), ("skipped.json", details)):
-        tmp = cfg.out / (name + ".tmp")
-        tmp.write_text(json.dumps(obj, indent=2))
-        os.replace(tmp, cfg.out / name)
+        write_json(cfg.out / name, obj)
     summary = JobSummary("data pai")
     for name, n in counts.items():
         summary.wrote(f"{name} clips", cfg.out / f"{name}.parquet", n)

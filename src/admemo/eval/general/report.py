@@ -5,20 +5,30 @@ from __future__ import annotations
 
 import math
 
+from admemo.atomic import num
 from admemo.metrics.bootstrap import NO_DIFF
 
 
+def _finite(*vs) -> bool:
+    """Every value a finite number (None: a NaN as the JSON reports hold it)."""
+    return all(math.isfinite(num(v)) for v in vs)
+
+
 def _pct(v, ci=None) -> str:
-    if v is None or not math.isfinite(v):
+    if not _finite(v):
         return "N/A"
-    return f"{100 * v:.1f}%" + (f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci and all(map(math.isfinite, ci)) else "")
+    return f"{100 * v:.1f}%" + (f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci and _finite(*ci) else "")
 
 
 def _pp(d: dict) -> str:
+    if not _finite(d["diff"], *d["ci95"]):
+        return "N/A"
     return f"{100 * d['diff']:+.1f} pp [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]"
 
 
 def _m(d: dict) -> str:
+    if not _finite(d["diff"], *d["ci95"]):
+        return "N/A"
     return f"{d['diff']:+.2f} m [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}]"
 
 
