@@ -160,3 +160,19 @@ def weights(cfg, name: str, n_min: int = 1, n_max: int | None = None) -> None:
     if not n_min <= len(p) <= (n_max if n_max is not None else len(p)) or not all(math.isfinite(x) and x >= 0 for x in p) \
             or not sum(p) > 0:
         fail(cfg, name, rule, tuple(v))
+
+
+def choice(cfg, name: str, kind, allowed=None) -> None:
+    """Field ``name`` is None or a member of the enum ``kind`` (or its value, which is replaced by the member),
+    one of ``allowed`` when given (e.g. the memory modes a trainer accepts)."""
+    v = getattr(cfg, name)
+    if v is None:
+        return
+    members = list(kind) if allowed is None else list(allowed)
+    try:
+        m = kind(v)
+    except ValueError:
+        m = None
+    if m not in members:
+        fail(cfg, name, "one of " + ", ".join(repr(x.value) for x in members), v)
+    object.__setattr__(cfg, name, m)  # frozen configs too

@@ -1,8 +1,8 @@
 """Run configs as typed JSON: write a config dataclass, read it back as the same dataclass.
 
-``config_to_dict`` writes plain JSON types (Path -> str, tuple -> list, nested dataclasses -> dicts,
-``tyro.MISSING`` is refused); ``config_from_dict`` rebuilds the dataclass from its field types
-(str -> Path, list -> tuple, dict -> nested dataclass, Literal values checked), so
+``config_to_dict`` writes plain JSON types (Path -> str, tuple -> list, nested dataclasses -> dicts, an enum
+member -> its value, ``tyro.MISSING`` is refused); ``config_from_dict`` rebuilds the dataclass from its field types
+(str -> Path, list -> tuple, dict -> nested dataclass, value -> enum member, Literal values checked), so
 ``config_from_dict(type(c), json.loads(json.dumps(config_to_dict(c)))) == c``. Unknown keys,
 wrong types and Literal values outside their choices are errors naming the key (and the file).
 The CLI's ``--config PATH`` loads a saved run config as the defaults; flags override it.
@@ -11,6 +11,7 @@ The CLI's ``--config PATH`` loads a saved run config as the defaults; flags over
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import os
 import types
@@ -30,6 +31,8 @@ def _to_json(v, where: str):
         return config_to_dict(v)
     if isinstance(v, Path):
         return str(v)
+    if isinstance(v, enum.Enum):
+        return _to_json(v.value, where)
     if isinstance(v, (list, tuple)):
         return [_to_json(x, where) for x in v]
     if isinstance(v, dict):
@@ -98,10 +101,15 @@ def _from_json(v, tp, where: str):
         raise AdmemoError(errors[0] if len(errors) == 1 else f"{where}: {v!r} matches none of {tp}")
     if origin is typing.Literal:
         if v not in args:
-            raise AdmemoError(f"{where}: {v!r} is not one of {list(args)}")
-        return v
+            raise AdmemoError(f"{where}: {v!r} is not one of {[a.value if isinstance(a, enum.Enum) else a for a in args]}")
+        return args[list(args).index(v)]  # the choice itself (an enum member for its value)
     if tp is typing.Any or tp is object:
         return v
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        try:
+            return tp(v)
+        except ValueError:
+            raise AdmemoError(f"{where}: {v!r} is not one of {[m.value for m in tp]}") from None
     if dataclasses.is_dataclass(tp):
         if not isinstance(v, dict):
             raise AdmemoError(f"{where}: expected an object of {tp.__name__} fields, got {v!r}")

@@ -80,3 +80,63 @@ def test_written_entry():
     assert written_entry(spec("cot"), "the cot", "the memory") == "the cot"
     assert written_entry(spec("ours"), "the cot", "the memory") == "the memory"
     assert written_entry(spec("ours"), "the cot", None) is None  # an empty slot
+
+
+def test_memory_mode_is_its_string_and_says_what_it_implies():
+    import json
+
+    from admemo.agent.memory import TRAINED_MODES, MemoryMode
+    assert [m.value for m in MemoryMode] == [m.name for m in MemoryMode] == ["none", "cot", "ours", "reference"]
+    assert MemoryMode("ours") is MemoryMode.ours and MemoryMode.ours == "ours" and {"ours": 1}[MemoryMode.ours] == 1
+    assert f"eval-{MemoryMode.cot}" == "eval-cot" and str(MemoryMode.none) == "none" and "%s" % MemoryMode.ours == "ours"
+    assert json.dumps({"m": MemoryMode.reference}) == '{"m": "reference"}'
+    table = {m.value: (m.shows_memory, m.writes_memory, m.feeds_own_entries, m.entry_kind, m.entry("c", "m"))
+             for m in MemoryMode}
+    assert table == {"none": (False, False, False, "memory", "m"), "cot": (True, False, True, "cot", "c"),
+                     "ours": (True, True, True, "memory", "m"), "reference": (True, True, False, "memory", "m")}
+    assert TRAINED_MODES == (MemoryMode.none, MemoryMode.cot, MemoryMode.ours)
+    with pytest.raises(ValueError):
+        MemoryMode("own")
+
+
+def test_spec_holds_the_mode_and_saves_its_string():
+    from admemo.agent.memory import MemoryMode
+    s = spec("cot")
+    assert s.memory_mode is MemoryMode.cot and written_entry(s, "c", "m") == "c"
+    d = s.to_dict()
+    assert d["memory_mode"] == "cot" and type(d["memory_mode"]) is str
+    assert AgentSpec.from_dict(d) == s and s.replace(memory_mode="ours").memory_mode is MemoryMode.ours
+    with pytest.raises(ValueError, match="not in"):
+        spec("own")
+
+
+def test_configs_take_the_strings_and_a_saved_config_loads(tmp_path):
+    import json
+    from pathlib import Path
+
+    from admemo.agent.memory import MemoryMode
+    from admemo.checks import ConfigValueError
+    from admemo.configfile import config_to_dict, load_config, save_config
+    from admemo.eval.evaluate import EvalConfig
+    from admemo.training.rl.trainer import RLConfig
+    from admemo.training.sft import SFTConfig
+    assert SFTConfig(memory_mode="cot").memory_mode is MemoryMode.cot
+    m = Path("m")
+    assert EvalConfig(m, memory_mode="reference").memory_mode is MemoryMode.reference and EvalConfig(m).memory_mode is None
+    with pytest.raises(ConfigValueError, match="memory_mode must be one of 'none', 'cot', 'ours'"):
+        RLConfig(init=m, memory_mode="reference")  # an evaluation mode: not trained
+    with pytest.raises(ConfigValueError):
+        EvalConfig(m, memory_mode="own")
+    assert config_to_dict(SFTConfig(memory_mode="none"))["memory_mode"] == "none"
+    # a config saved with the plain string (as every saved run has it) loads as the member
+    f = tmp_path / "sft_config.json"
+    save_config(f, SFTConfig(memory_mode="cot"), command="train sft")
+    assert json.loads(f.read_text())["config"]["memory_mode"] == "cot"
+    got = load_config(SFTConfig, f)
+    assert got == SFTConfig(memory_mode="cot") and got.memory_mode is MemoryMode.cot
+    d = json.loads(f.read_text())
+    d["config"]["memory_mode"] = "reference"
+    f.write_text(json.dumps(d))
+    with pytest.raises(Exception, match="reference"):
+        load_config(SFTConfig, f)
+

@@ -151,3 +151,13 @@ def test_the_admemo_process_exits_2_with_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "admemo.cli.main", "--debug", "train", "sft", "--batch-size", "0"],
                        capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "Traceback (most recent call last)" in r.stderr and "__post_init__" in r.stderr
+
+
+def test_cli_takes_the_same_strings():
+    from admemo.agent.memory import MemoryMode
+    from admemo.training.sft import SFTConfig
+    assert cli._parse(SFTConfig, ["--memory-mode", "none"], "admemo train sft").memory_mode is MemoryMode.none
+    got = cli._parse(EvalConfig, ["--model", "m", "--memory-mode", "reference"], "admemo eval")
+    assert got.memory_mode is MemoryMode.reference
+    with pytest.raises(SystemExit):
+        cli._parse(SFTConfig, ["--memory-mode", "reference"], "admemo train sft")

@@ -34,8 +34,6 @@ SPECIAL_TOKENS = (COT_START, COT_END, MEM_START, MEM_END, TRAJ_START, TRAJ_END, 
 # RL advantages of admemo.training.rl.core and the SFT trajectory weight)
 BLOCK_NONE, BLOCK_MEM, BLOCK_TRAJ, BLOCK_VQA = 0, 1, 2, 3
 """0: not trained (prompt/pad); 1: CoT + memory tokens; 2: trajectory tokens; 3: answer tokens."""
-MEMORY_MODES = ("none", "cot", "ours", "reference")
-"""What the memory block holds: nothing; past CoT text; the model's own memory; curated memory."""
 PAPER_ORDER = "cot-mem-traj"
 """The paper's driving-response order (y_drive = CoT, memory entry, trajectory): the default everywhere."""
 RESPONSE_ORDERS = (PAPER_ORDER, "cot-traj-mem")

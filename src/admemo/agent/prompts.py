@@ -93,7 +93,7 @@ class ClipFrames:
 
 def memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
     """The prompt's memory block (``Memory:`` + entries newest first + newline); empty in memory mode ``none``."""
-    if spec.memory_mode == "none":
+    if not spec.memory_mode.shows_memory:
         return ""
     return "Memory:\n" + render_memory_block(entries, window=spec.window) + "\n"
 

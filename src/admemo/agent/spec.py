@@ -16,7 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from admemo.agent.grammar import MEMORY_MODES, PAPER_ORDER, RESPONSE_ORDERS
+from admemo.agent.grammar import PAPER_ORDER, RESPONSE_ORDERS
+from admemo.agent.memory import MemoryMode
 from admemo.defaults import WINDOW
 from admemo.errors import AdmemoError
 from admemo.schema.clip import FRAMES_PER_KEYFRAME
@@ -36,8 +37,8 @@ class AgentSpec:
 
     action_space: UnicycleActionSpace
     history: HistoryTokenizer
-    memory_mode: str = "ours"
-    """One of MEMORY_MODES: none / cot / ours / reference."""
+    memory_mode: MemoryMode = MemoryMode.ours
+    """What the memory block holds (:class:`~admemo.agent.memory.MemoryMode`; its string is accepted)."""
     window: int = WINDOW
     """Memory horizon T (entries)."""
     reference_kind: str = "memory"
@@ -52,8 +53,10 @@ class AgentSpec:
     (CoT, memory entry, trajectory) or ``cot-traj-mem`` (the entry after the trajectory; not in the paper)."""
 
     def __post_init__(self):
-        if self.memory_mode not in MEMORY_MODES:
-            raise ValueError(f"AgentSpec.memory_mode {self.memory_mode!r} not in {MEMORY_MODES}")
+        try:
+            object.__setattr__(self, "memory_mode", MemoryMode(self.memory_mode))
+        except ValueError:
+            raise ValueError(f"AgentSpec.memory_mode {self.memory_mode!r} not in {[m.value for m in MemoryMode]}") from None
         if self.reference_kind not in REFERENCE_KINDS:
             raise ValueError(f"AgentSpec.reference_kind {self.reference_kind!r} not in {REFERENCE_KINDS}")
         if self.response_order not in RESPONSE_ORDERS:
@@ -83,8 +86,9 @@ class AgentSpec:
         return (fpc,) * (len(self.cameras) if self.cameras is not None else n_cameras)
 
     @staticmethod
-    def for_bins(n_bins: int, traj_stride: int = 1, hist_stride: int = 1, memory_mode: str = "ours",
-                 window: int = WINDOW, reference_kind: str = "memory", cameras: tuple[str, ...] | None = None,
+    def for_bins(n_bins: int, traj_stride: int = 1, hist_stride: int = 1,
+                 memory_mode: MemoryMode | str = MemoryMode.ours, window: int = WINDOW, reference_kind: str = "memory",
+                 cameras: tuple[str, ...] | None = None,
                  frames_per_camera: int | tuple[int, ...] = FRAMES_PER_KEYFRAME,
                  response_order: str = PAPER_ORDER) -> "AgentSpec":
         """The spec of a model with ``n_bins`` token bins and the given control / history strides (samples)."""
@@ -99,7 +103,7 @@ class AgentSpec:
 
     def to_dict(self) -> dict:
         """Plain-JSON description (str / int / list / None values); inverse of :meth:`from_dict`."""
-        d = {"version": SPEC_VERSION, "memory_mode": self.memory_mode, "window": int(self.window),
+        d = {"version": SPEC_VERSION, "memory_mode": self.memory_mode.value, "window": int(self.window),
              "reference_kind": self.reference_kind, "n_bins": int(self.action_space.n_bins),
              "traj_stride": int(self.action_space.stride), "hist_stride": int(self.history.stride),
              "cameras": None if self.cameras is None else list(self.cameras),
@@ -131,13 +135,13 @@ class AgentSpec:
         if cams is not None and not isinstance(cams, (list, tuple)):
             raise ValueError(f"AgentSpec.from_dict: cameras must be a list of names or null, got {cams!r}")
         fpc = d.get("frames_per_camera", FRAMES_PER_KEYFRAME)
-        return AgentSpec.for_bins(d["n_bins"], d["traj_stride"], d["hist_stride"], d.get("memory_mode", "ours"),
+        return AgentSpec.for_bins(d["n_bins"], d["traj_stride"], d["hist_stride"], d.get("memory_mode", MemoryMode.ours),
                                   d.get("window", WINDOW), d.get("reference_kind", "memory"),
                                   None if cams is None else tuple(cams), tuple(fpc) if isinstance(fpc, list) else fpc,
                                   d.get("response_order", PAPER_ORDER))
 
 
-def spec_for(model, memory_mode: str, window: int, reference_kind: str = "memory") -> AgentSpec:
+def spec_for(model, memory_mode: MemoryMode | str, window: int, reference_kind: str = "memory") -> AgentSpec:
     """The agent format of ``model`` (its config's trajectory bins and strides) with this memory mode and window."""
     c = model.config
     return AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride, memory_mode, window, reference_kind)
@@ -157,9 +161,9 @@ def resolve_eval_spec(policy, cfg) -> AgentSpec:
             raise AdmemoError(f"{cfg.model}: the model records no agent format (no agent_spec in admemo_model.json); "
                               f"pass {' and '.join(missing)}")
         return spec_for(policy, cfg.memory_mode, cfg.horizon, cfg.reference_kind or "memory")
-    mode = cfg.memory_mode or saved.memory_mode
+    mode = MemoryMode(cfg.memory_mode or saved.memory_mode)
     kind = cfg.reference_kind
-    if kind is None:
-        kind = ("cot" if saved.memory_mode == "cot" else "memory") if mode == "reference" and saved.memory_mode != "reference" \
+    if kind is None:  # curated text of the kind the model was trained to see
+        kind = saved.memory_mode.entry_kind if mode is MemoryMode.reference and saved.memory_mode is not MemoryMode.reference \
             else saved.reference_kind
     return saved.replace(memory_mode=mode, window=saved.window if cfg.horizon is None else cfg.horizon, reference_kind=kind)

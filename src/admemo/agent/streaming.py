@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from admemo.agent.grammar import ANS_END, MEM_END, parse_answer, parse_driving
-from admemo.agent.memory import prompt_memory, written_entry
+from admemo.agent.memory import MemoryMode, prompt_memory, written_entry
 from admemo.agent.prompts import AgentSpec, build_driving, build_memwrite, build_vqa, driving_stop
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 
@@ -33,7 +33,7 @@ class StepOutput:
 
 
 class StreamingAgent:
-    def __init__(self, policy, memory_mode: str | None = None, window: int | None = None,
+    def __init__(self, policy, memory_mode: MemoryMode | str | None = None, window: int | None = None,
                  temperature: float = TEMPERATURE, top_p: float = TOP_P, keyframe_every: int = 4, seed: int = 0,
                  max_new_tokens: int = MAX_NEW_TOKENS):
         """memory_mode / window: None = from the model's saved ``agent_spec`` (else "ours" / T = WINDOW).
@@ -42,8 +42,8 @@ class StreamingAgent:
         c = policy.config
         self.policy = policy.eval()
         base = getattr(policy, "agent_spec", None) or AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride)
-        mode = memory_mode or (base.memory_mode if getattr(policy, "agent_spec", None) else "ours")
-        if mode == "reference":
+        mode = MemoryMode(memory_mode or (base.memory_mode if getattr(policy, "agent_spec", None) else MemoryMode.ours))
+        if mode is MemoryMode.reference:
             raise ValueError("StreamingAgent: memory mode 'reference' needs curated memory, which a live stream lacks; "
                              "use 'ours', 'cot' or 'none'")
         self.spec = base.replace(memory_mode=mode, window=base.window if window is None else window)
@@ -70,7 +70,7 @@ class StreamingAgent:
         p = parse_driving(out.text, A.n_tokens, A.n_bins)
         v0 = float(self.spec.history.current_speed(np.asarray(past_xy)))
         traj = A.decode(np.array(p.traj_ids), v0) if p.traj_ids else None
-        if keyframe and self.spec.memory_mode != "none":
+        if keyframe and self.spec.memory_mode.feeds_own_entries:
             self.memory.append(written_entry(self.spec, p.cot, p.memory))  # None: an empty slot
             del self.memory[:-max(self.spec.window, 1)]  # only the last T entries can be shown again
         return StepOutput(traj, p.memory, p.cot, p.status, keyframe)

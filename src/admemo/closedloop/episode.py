@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from admemo.agent.memory import MemoryMode
 from admemo.closedloop.metrics import obb_overlap
 from admemo.closedloop.world import ClosedLoopWorld
 from admemo.schema.clip import DT_S, HISTORY_STEPS, KEYFRAME_STRIDE, Clip
@@ -161,10 +162,11 @@ class ScriptedDriver:
     "reference" makes the episode curate reference memory on the fly (the observation's ``memory``)."""
 
     def __init__(self, fn: Callable[[Observation], np.ndarray], action_space: UnicycleActionSpace | None = None,
-                 memory_fn: Callable[[Observation], str | None] | None = None, memory_mode: str | None = None,
+                 memory_fn: Callable[[Observation], str | None] | None = None,
+                 memory_mode: MemoryMode | str | None = None,
                  reference_kind: str = "memory"):
         self.fn, self.A, self.memory_fn = fn, action_space or UnicycleActionSpace(), memory_fn
-        self.memory_mode = memory_mode or ("ours" if memory_fn else "none")
+        self.memory_mode = MemoryMode(memory_mode or (MemoryMode.ours if memory_fn else MemoryMode.none))
         self.reference_kind = reference_kind
 
     def drive(self, obs: list[Observation]) -> list[DriverOutput]:
@@ -224,6 +226,7 @@ def run_episodes(driver, scenarios: list[Scenario], cfg: WorldConfig, clip_ids: 
     entered = [False] * len(scenarios)
     clear_k = [None] * len(scenarios)
     A = getattr(driver, "A", UnicycleActionSpace())
+    mode = MemoryMode(driver.memory_mode)
     running = list(range(len(scenarios)))
     while running:
         obs = []
@@ -242,12 +245,12 @@ def run_episodes(driver, scenarios: list[Scenario], cfg: WorldConfig, clip_ids: 
                 stride = 1
             else:
                 actions, stride = A.tokens_to_action(np.asarray(out.tokens)), A.stride
-            if driver.memory_mode in ("ours", "cot"):  # the entry of (t - 0.4 s, t], seen from the next keyframe on
-                memory[e].append(out.cot if driver.memory_mode == "cot" else out.memory)
+            if mode.feeds_own_entries:  # the entry of (t - 0.4 s, t], seen from the next keyframe on
+                memory[e].append(mode.entry(out.cot, out.memory))
             kf_recs[e].append({"k": o.k, "t_s": o.t_s, "cot": out.cot, "memory": out.memory,
                                "memory_prompt": list(o.memory[-8:]), "status": out.status,
                                "pred_xy": None if out.traj_xy is None else ego_to_world(out.traj_xy, o.ego_xy, o.ego_yaw)})
-            if driver.memory_mode == "reference":  # curated from the tracks up to now, like a written entry
+            if mode is MemoryMode.reference:  # curated from the tracks up to now, like a written entry
                 memory[e].append(writer(w, w.k, getattr(driver, "reference_kind", "memory")))
                 kf_recs[e][-1]["reference"] = memory[e][-1]
             P, H, S = integrate(actions, stride, o.ego_xy, o.ego_yaw, o.ego_speed)

@@ -20,6 +20,7 @@ from typing import Literal
 
 import numpy as np
 
+from admemo.agent.memory import MemoryMode
 from admemo.closedloop.episode import EpisodeLog, ScriptedDriver, run_episodes, scenario_for
 from admemo.closedloop.metrics import episode_metrics
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
@@ -54,7 +55,7 @@ class ClosedLoopConfig:
     """Output directory (default: MODEL/closedloop-<memory_mode>, or runs/closedloop-<driver> for scripted drivers)."""
     driver: Literal["model", "expert", "rolling", "stop-then-go"] = "model"
     """Who drives: the model, or a scripted baseline (expert replay, rolling through at 6 m/s, stop 0.5 s then go)."""
-    memory_mode: Literal["none", "cot", "ours", "reference"] | None = None
+    memory_mode: MemoryMode | None = None
     """Memory the prompts show (default: the model's); "reference" is curated on the fly from the episode's own tracks."""
     reference_kind: Literal["memory", "cot"] | None = None
     """With --memory-mode reference: curated memory or curated CoT (default as in admemo eval)."""
@@ -88,6 +89,7 @@ class ClosedLoopConfig:
 
     def __post_init__(self):
         from admemo import checks
+        checks.choice(self, "memory_mode", MemoryMode)
         checks.at_least(self, 1, "episodes_per_batch", "max_clips", "max_new_tokens")
         checks.at_least(self, 0, "horizon", "temperature", "bootstrap", "after_clear_s")
         checks.unit_open_closed(self, "top_p")
@@ -95,7 +97,7 @@ class ClosedLoopConfig:
         checks.out_dir(self, "out")
         if self.driver == "model" and self.model is None:
             checks.fail(self, "model", "given with --driver model (or choose --driver expert|rolling|stop-then-go)", None)
-        if self.reference_kind == "cot" and self.memory_mode != "reference":
+        if self.reference_kind == "cot" and self.memory_mode is not MemoryMode.reference:
             checks.fail(self, "reference_kind", "'memory' (or unset) unless memory_mode is 'reference' (it picks the "
                         "reference text)", self.reference_kind)
 
@@ -215,7 +217,7 @@ def evaluate_closed_loop(cfg: ClosedLoopConfig) -> dict:
         raise AdmemoError(f"{path}: no clips to evaluate")
     wcfg = world_config(cfg.data)
     driver, spec = _driver(cfg, clips[0])
-    mode = spec.memory_mode if spec is not None else "none"
+    mode = spec.memory_mode if spec is not None else MemoryMode.none
     if spec is not None:
         cfg = dataclasses.replace(cfg, memory_mode=spec.memory_mode, horizon=spec.window, reference_kind=spec.reference_kind)
     out = cfg.out or (Path(cfg.model) / f"closedloop-{mode}" if cfg.driver == "model" else Path(f"runs/closedloop-{cfg.driver}"))

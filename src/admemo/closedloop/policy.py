@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from admemo.agent.grammar import parse_driving
-from admemo.agent.memory import prompt_memory
+from admemo.agent.memory import MemoryMode, prompt_memory
 from admemo.agent.prompts import build_driving, driving_stop
 from admemo.agent.spec import AgentSpec
 from admemo.closedloop.episode import DriverOutput, Observation
@@ -72,7 +72,7 @@ class PolicyDriver:
         self.cameras = EpisodeCameras(rig)
         self.temperature, self.top_p, self.max_new_tokens, self.generator = temperature, top_p, max_new_tokens, generator
         # the entries a prompt shows are the episode's own (written, or curated on the fly): window them as "ours"
-        self._window_spec = spec if spec.memory_mode in ("none", "ours", "cot") else spec.replace(memory_mode="ours")
+        self._window_spec = spec if spec.memory_mode is not MemoryMode.reference else spec.replace(memory_mode=MemoryMode.ours)
 
     def prompt(self, o: Observation):
         frames = self.cameras.prompt_frames(o.world, o.k, self.names, self.counts)

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from admemo.agent.memory import MemoryMode
 from admemo.agent.spec import resolve_eval_spec
 from admemo.configfile import save_config
 from admemo.defaults import MAX_NEW_TOKENS, ROLLOUTS, TEMPERATURE, TOP_P
@@ -68,7 +69,7 @@ class EvalConfig:
     out: Path | None = None
     """Output directory (default: MODEL/eval-<memory_mode>). Everything the eval writes is under it; only an out
     directory inside the model directory (the default) also adds the run to the model's card."""
-    memory_mode: Literal["none", "cot", "ours", "reference"] | None = None
+    memory_mode: MemoryMode | None = None
     """Memory the prompts show (default: the model's). "reference" (an eval-time choice) feeds the curated text."""
     reference_kind: Literal["memory", "cot"] | None = None
     """With --memory-mode reference: curated memory (AD-Memo) or curated CoT (CoT-as-memory); default: "cot" for
@@ -130,6 +131,7 @@ class EvalConfig:
 
     def __post_init__(self):
         from admemo import checks
+        checks.choice(self, "memory_mode", MemoryMode)
         checks.at_least(self, 1, "rollouts", "clips_per_batch", "max_clips", "max_new_tokens")
         checks.at_least(self, 0, "horizon", "temperature", "bootstrap")
         checks.unit_open_closed(self, "top_p")
@@ -138,7 +140,7 @@ class EvalConfig:
                               "the ones before it)")
         checks.seeds(self, "seed")
         checks.out_dir(self, "out")
-        if self.reference_kind == "cot" and self.memory_mode != "reference":
+        if self.reference_kind == "cot" and self.memory_mode is not MemoryMode.reference:
             checks.fail(self, "reference_kind", "'memory' (or unset) unless memory_mode is 'reference' (it picks the "
                         "reference text)", self.reference_kind)
 
@@ -196,7 +198,7 @@ def _check_token_budget(policy, spec, clips: list[Clip], max_new_tokens: int, n:
     encode = getattr(policy, "encode_response", None)
     if encode is None:
         return
-    mem = None if spec.memory_mode in ("ours", "reference") else ""  # as the SFT targets (training.samples)
+    mem = None if spec.memory_mode.writes_memory else ""  # as the SFT targets (training.samples)
     lens = [len(encode(driving_target(spec, c, k, mem))) for c in clips[:n] for k in range(len(c.keyframes))]
     over = sum(x > max_new_tokens for x in lens)
     if over:
@@ -275,9 +277,9 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     clips, questions_missing = select_questions(clips, cfg.question)
     truth = clips  # memory metrics and written_memory.jsonl compare with each clip's own curated memory
     if cfg.memory_from == "other":
-        if cfg.memory_mode != "reference":
+        if cfg.memory_mode is not MemoryMode.reference:
             raise AdmemoError(f"--memory-from other swaps the curated memory between clips: it needs --memory-mode "
-                              f"reference, got {cfg.memory_mode!r}")
+                              f"reference, got {str(cfg.memory_mode)!r}")
         clips = other_clip_memory(clips)
     rule = cfg.keyframes if cfg.keyframes != "auto" else ("all" if world == "general" else "before_stop")
     _check_token_budget(policy, spec, clips, cfg.max_new_tokens)

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from admemo.agent.memory import prompt_memory
+from admemo.agent.memory import MemoryMode, prompt_memory
 from admemo.agent.spec import AgentSpec
 from admemo.curation.memory import parse_memory_entry
 from admemo.curation.reading import EntryFidelity, entry_fidelity, first_arrival_ages, read_answer  # noqa: F401
@@ -84,11 +84,11 @@ def clip_memory_sums(clip: Clip, own: list[list[str | None]] | None, spec: Agent
         out["memory_arrivals"] = (sum(h for h, _ in hits), sum(n for _, n in hits))
     if clip.mcq is not None:
         if own is not None:
-            ours = spec.replace(memory_mode="ours")
+            ours = spec.replace(memory_mode=MemoryMode.ours)
             ans = [read_answer(prompt_memory(ours, clip, n, r), clip.mcq) for r in own]
             out["reader_acc_own"] = (sum(a in clip.mcq.correct for a in ans), len(ans))
             out["reader_abstain_own"] = (sum(a < 0 for a in ans), len(ans))
-        ref = spec.replace(memory_mode="reference", reference_kind="memory")
+        ref = spec.replace(memory_mode=MemoryMode.reference, reference_kind="memory")
         out["reader_acc_reference"] = (float(read_answer(prompt_memory(ref, clip, n), clip.mcq, strict=True) in clip.mcq.correct), 1.0)
     return out
 

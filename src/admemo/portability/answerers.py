@@ -32,6 +32,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from admemo.agent.grammar import render_memory_block
+from admemo.agent.memory import MemoryMode
 from admemo.defaults import WINDOW
 from admemo.schema.clip import MCQ
 
@@ -184,7 +185,7 @@ class TextAnswerer(Answerer):
     def prompt(self, memory, question, options):
         from admemo.agent.prompts import build_vqa
         from admemo.models.base import PromptInput
-        spec = self.spec.replace(memory_mode="none" if memory is None else "ours")
+        spec = self.spec.replace(memory_mode=MemoryMode.none if memory is None else MemoryMode.ours)
         p = build_vqa(spec, np.zeros((0, 1, 1, 3), np.uint8), [] if memory is None else list(memory), question, options)
         return PromptInput(p.text, None)
 

@@ -41,6 +41,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from admemo.agent.memory import MemoryMode
 from admemo.atomic import write_json
 from admemo.errors import AdmemoError
 from admemo.portability.answerers import RuleReader, TextAnswerer
@@ -53,7 +54,7 @@ def clip_memories(clips, spec, memory_model=None, max_new_tokens: int = 64,
     memory ``memory_model`` writes."""
     from admemo.agent.memory import prompt_memory
     if memory_model is None:
-        ref = spec.replace(memory_mode="reference", reference_kind="memory")
+        ref = spec.replace(memory_mode=MemoryMode.reference, reference_kind="memory")
         if variant is not None:
             from admemo.curation.graph import with_memory_variant
             clips = [with_memory_variant(c, variant) for c in clips]
@@ -99,8 +100,8 @@ def train_text_answerer(clips, steps: int = 300, window: int = 30, seed: int = 0
                              init=init)
     clips = [c for c in clips if c.mcq is not None]
     model = _build(cfg, clips)
-    ref = spec_for(model, "reference", window, "memory")
-    model.agent_spec = spec_for(model, "ours", window)
+    ref = spec_for(model, MemoryMode.reference, window, "memory")
+    model.agent_spec = spec_for(model, MemoryMode.ours, window)
     samples = answerer_samples(TextAnswerer(model, window), clips, ref)
     losses = train_vqa(cfg, model, samples)
     return model, losses

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from admemo.agent.memory import MemoryMode
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.errors import AdmemoError, MissingFileError
 from admemo.portability.frames import DEFAULT_RATE_HZ, FrameSource, open_source
@@ -48,7 +49,7 @@ class MemoryWriter:
     def __init__(self, policy, temperature: float = TEMPERATURE, top_p: float = TOP_P, seed: int = 0,
                  window: int | None = None, max_new_tokens: int = MAX_NEW_TOKENS):
         from admemo.agent.streaming import StreamingAgent
-        self.agent = StreamingAgent(policy, "ours", window, temperature, top_p, seed=seed, max_new_tokens=max_new_tokens)
+        self.agent = StreamingAgent(policy, MemoryMode.ours, window, temperature, top_p, seed=seed, max_new_tokens=max_new_tokens)
         self.seed = seed
         self.entries: list[tuple[float, str | None]] = []
 

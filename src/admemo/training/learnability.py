@@ -31,7 +31,7 @@ import torch
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo.agent.grammar import parse_answer
-from admemo.agent.memory import prompt_memory
+from admemo.agent.memory import MemoryMode, prompt_memory
 from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_target, vqa_prompt
 from admemo.curation.reading import read_answer, read_option
 from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
@@ -168,7 +168,7 @@ def _reader_accuracy(spec: AgentSpec, clips) -> float:
 
 def _verifier_accuracy(spec, clips) -> float:
     """Share of ``clips`` whose question the reader answers right from the curated memory a ``spec`` prompt shows."""
-    ref = spec.replace(memory_mode="reference", reference_kind="memory")
+    ref = spec.replace(memory_mode=MemoryMode.reference, reference_kind="memory")
     right = [read_option(prompt_memory(ref, c, len(c.keyframes)), c.mcq, c.meta["question_kind"]) in c.mcq.correct
              for c in clips]
     return float(np.mean(right)) if right else float("nan")
@@ -182,17 +182,17 @@ def vqa_learnability(cfg: LearnabilityConfig) -> dict:
     if not train or not test:
         raise ValueError(f"learnability check needs SFT and {cfg.eval_split} clips with questions in {cfg.data}")
     rows, t0 = {}, time.perf_counter()
-    for mode in ("reference", "none"):
+    for mode in (MemoryMode.reference, MemoryMode.none):
         model = _build(cfg, train)
         spec = spec_for(model, mode, cfg.window, "memory")
         losses = train_vqa(cfg, model, _vqa_samples(spec, train))
         right, ok = answer(cfg, model, test, spec)
-        rows[mode] = dict(right=right, ok=ok, losses=losses)
+        rows[mode.value] = dict(right=right, ok=ok, losses=losses)
     ones = np.ones(len(test))
     ref, none = (rows["reference"]["right"], ones), (rows["none"]["right"], ones)
     d = paired_bootstrap(ref, none, cfg.n_boot, cfg.seed)
     cis = bootstrap_cis({"reference": ref, "none": none}, cfg.n_boot, cfg.seed)
-    ref_spec = spec_for(model, "reference", cfg.window, "memory")
+    ref_spec = spec_for(model, MemoryMode.reference, cfg.window, "memory")
     reader = _reader_accuracy(ref_spec, test)
     chance = float(np.mean([len(c.mcq.correct) / len(c.mcq.options) for c in test]))
     above_chance = bool(math.isfinite(cis["reference"][0]) and cis["reference"][0] > chance)

@@ -67,6 +67,7 @@ from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo import runid
 from admemo.agent.grammar import TRAJ_START, parse_answer, parse_driving, render_driving, render_memory_block
+from admemo.agent.memory import MemoryMode
 from admemo.agent.prompts import STOP, AgentSpec, build_vqa, driving_text, mcq_target
 from admemo.atomic import write_json
 from admemo.configfile import config_to_dict, save_config
@@ -297,7 +298,7 @@ def _data_corpus(spec: AgentSpec, cfg: PretrainConfig):
     from admemo.schema.io import read_clips
     from admemo.training.samples import corpus
     clips = list(read_clips(Path(cfg.data) / "sft.parquet"))
-    yield from corpus([spec.replace(memory_mode=m) for m in ("ours", "cot")], clips)
+    yield from corpus([spec.replace(memory_mode=m) for m in (MemoryMode.ours, MemoryMode.cot)], clips)
 
 
 # -- model, training, evaluation ---------------------------------------------------------------
@@ -307,14 +308,14 @@ def build_text_model(cfg: PretrainConfig):
     from admemo.models.tiny.modeling_tiny import TinyVLA
     from admemo.models.tiny.tokenizer import TextCodec, build_tokenizer
     tc = TinyVLAConfig(**cfg.tiny)
-    spec = AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, "reference", cfg.window)
+    spec = AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, MemoryMode.reference, cfg.window)
     tok = build_tokenizer(text_corpus(spec, cfg.corpus_episodes, cfg), tc.n_bins)
     return TinyVLA(tc, TextCodec(tok, tc.n_bins))
 
 
 def text_spec(model, window: int) -> AgentSpec:
     c = model.config
-    return AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride, "reference", window)
+    return AgentSpec.for_bins(c.n_bins, c.traj_stride, c.hist_stride, MemoryMode.reference, window)
 
 
 @torch.no_grad()

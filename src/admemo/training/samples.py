@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Iterator
 
 from admemo.agent.grammar import render_memory_block
-from admemo.agent.memory import prompt_memory
+from admemo.agent.memory import MemoryMode, prompt_memory
 from admemo.agent.prompts import (AgentSpec, ClipFrames, answer_target, build_memwrite, driving_prompt,
                                   driving_target, memwrite_prompt, memwrite_target, vqa_prompt)
 from admemo.models.base import PromptInput
@@ -41,7 +41,7 @@ def perception_sample(spec: AgentSpec, clip: Clip, frames: ClipFrames, k: int, w
     from the frames. The frames share the driving prompt's ``image_key``: they are the same frames.
     """
     kf = clip.keyframes[k]
-    prompt = build_memwrite(spec.replace(memory_mode="ours"), frames.for_spec(spec, kf.index), [], (clip.clip_id, kf.index))
+    prompt = build_memwrite(spec.replace(memory_mode=MemoryMode.ours), frames.for_spec(spec, kf.index), [], (clip.clip_id, kf.index))
     return SFTSample(prompt, memwrite_target(clip, k), weight, "perception", k)
 
 
@@ -60,8 +60,8 @@ def clip_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0,
         return [perception_sample(spec, clip, frames, k) for k in range(len(clip.keyframes))]
     if task != "agent":
         raise ValueError(f"SFT task must be 'agent' or 'perception', got {task!r}")
-    writes_memory = spec.memory_mode in ("ours", "reference")
-    mw_spec = spec if writes_memory else spec.replace(memory_mode="ours")
+    writes_memory = spec.memory_mode.writes_memory
+    mw_spec = spec if writes_memory else spec.replace(memory_mode=MemoryMode.ours)
     out = []
     for k in range(len(clip.keyframes)):
         entries = prompt_memory(spec, clip, k)  # teacher forcing: curated text of the mode's kind
@@ -84,13 +84,13 @@ def count_samples(spec: AgentSpec, clip: Clip, c1: float = 0.0, c2: float = 10.0
     n = len(clip.keyframes)
     if task == "perception":
         return n
-    per_kf = 1 + int(c1 > 0 and (memwrite_all or spec.memory_mode in ("ours", "reference"))) + int(perception > 0)
+    per_kf = 1 + int(c1 > 0 and (memwrite_all or spec.memory_mode.writes_memory)) + int(perception > 0)
     return n * per_kf + int(clip.mcq is not None and c2 > 0)
 
 
 def corpus(spec_modes: list[AgentSpec], clips: list[Clip]) -> Iterator[str]:
     """Every prompt and target text the agent will see (images excluded), for training a tokenizer."""
-    refs = [{kind: spec.replace(memory_mode="reference", reference_kind=kind) for kind in ("memory", "cot")}
+    refs = [{kind: spec.replace(memory_mode=MemoryMode.reference, reference_kind=kind) for kind in ("memory", "cot")}
             for spec in spec_modes]
     for clip in clips:
         for spec, ref in zip(spec_modes, refs):

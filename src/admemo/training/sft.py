@@ -29,7 +29,7 @@ from tqdm import tqdm
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo import runid
-from admemo.agent.memory import prompt_memory
+from admemo.agent.memory import TRAINED_MODES, MemoryMode, TrainedMemoryMode, prompt_memory
 from admemo.agent.prompts import AgentSpec, ClipFrames, driving_prompt
 from admemo.agent.spec import spec_for
 from admemo.configfile import config_to_dict, save_config
@@ -55,7 +55,7 @@ class SFTConfig:
     """Dataset directory (reads sft.parquet)."""
     out: Path = Path("runs/sft")
     """Run directory: checkpoint/, metrics.csv, sft_config.json, and the final model/."""
-    memory_mode: Literal["none", "cot", "ours"] = "ours"
+    memory_mode: TrainedMemoryMode = MemoryMode.ours
     """What the driving prompts remember: nothing, the past CoT, or the past memory entries (AD-Memo)."""
     task: Literal["agent", "perception"] = "agent"
     """What to train. ``agent``: eq. 2's samples (driving, memory writing with c1, VQA with c2). ``perception``:
@@ -169,6 +169,7 @@ class SFTConfig:
 
     def __post_init__(self):
         from admemo import checks
+        checks.choice(self, "memory_mode", MemoryMode, TRAINED_MODES)
         checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
         checks.at_least(self, 1, "window", "micro_batches", "batch_size", "save_every", "max_clips", "max_steps",
                         "stop_after")
@@ -217,7 +218,7 @@ def build_model(cfg, clips):
     from admemo.models.tiny.modeling_tiny import TinyVLA
     from admemo.models.tiny.tokenizer import TextCodec, build_tokenizer
     tc = TinyVLAConfig.from_overrides(cfg.tiny)
-    specs = [AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, m, cfg.window) for m in ("ours", "cot")]
+    specs = [AgentSpec.for_bins(tc.n_bins, tc.traj_stride, tc.hist_stride, m, cfg.window) for m in (MemoryMode.ours, MemoryMode.cot)]
     return TinyVLA(tc, TextCodec(build_tokenizer(corpus(specs, clips), tc.n_bins), tc.n_bins))
 
 
@@ -417,10 +418,10 @@ def train_sft(cfg: SFTConfig) -> Path:
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
         chosen = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
         batch = [sample(*index[i]) for i in chosen]
-        if cfg.memory_noise > 0 and cfg.memory_mode == "ours" and cfg.task == "agent":
+        if cfg.memory_noise > 0 and cfg.memory_mode is MemoryMode.ours and cfg.task == "agent":
             batch = noisy_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
                                  [frames[index[i][0]] for i in chosen])
-        if cfg.memory_dropout > 0 and cfg.memory_mode in ("ours", "cot") and cfg.task == "agent":
+        if cfg.memory_dropout > 0 and cfg.memory_mode.feeds_own_entries and cfg.task == "agent":
             batch = dropped_memory(spec, cfg, step, batch, [clips[index[i][0]] for i in chosen],
                                    [frames[index[i][0]] for i in chosen])
         extra = rehearsal(model, cfg, step, data_world)

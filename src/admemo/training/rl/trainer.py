@@ -33,6 +33,7 @@ import torch
 from tqdm import tqdm
 
 from admemo import runid
+from admemo.agent.memory import TRAINED_MODES, MemoryMode, TrainedMemoryMode
 from admemo.configfile import config_to_dict, save_config
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P, WINDOW
 from admemo.distributed.config import ParallelConfig
@@ -61,7 +62,7 @@ class RLConfig:
     """Dataset directory (reads rl.parquet)."""
     out: Path = Path("runs/rl")
     """Run directory: checkpoint/, metrics.csv, rl_config.json, and the final model/."""
-    memory_mode: Literal["none", "cot", "ours"] = "ours"
+    memory_mode: TrainedMemoryMode = MemoryMode.ours
     """Memory the rollouts carry (as the SFT model was trained)."""
     variant: Literal["dacapo", "capo", "capo_const", "grpo_traj"] = "dacapo"
     """Advantage estimator: Da Capo, Capo without std, Capo with constant scaling, trajectory-level GRPO."""
@@ -153,6 +154,7 @@ class RLConfig:
 
     def __post_init__(self):
         from admemo import checks
+        checks.choice(self, "memory_mode", MemoryMode, TRAINED_MODES)
         checks.at_least(self, 1, "steps", "clips_per_step", "window", "accum_rows", "micro_batch", "max_new_tokens",
                         "max_clips", "save_every")
         checks.at_least(self, 2, "k")  # a group of one has no baseline: every advantage would be 0
