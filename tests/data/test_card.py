@@ -36,7 +36,7 @@ def test_flat_arrays_reshape_as_documented(tiny_data, ds):
 
 def test_images_cast_to_datasets_image(tiny_data, ds):
     from admemo.data.card import camera_frames, with_images
-    from admemo.sim.render import decode_image
+    from admemo.schema.images import decode_image
 
     clip = next(iter(read_clips(tiny_data / "test.parquet")))
     cast = with_images(ds)

@@ -54,7 +54,7 @@ def _mp4(path, frames, fps=10):
 
 @pytest.fixture
 def inputs(tmp_path):
-    from admemo.sim.render import decode_image
+    from admemo.schema.images import decode_image
     clip = _frames_clip()
     write_clips(tmp_path / "c.parquet", [clip])
     frames = [decode_image(b) for b in clip.cameras[0].images]

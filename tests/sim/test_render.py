@@ -1,7 +1,8 @@
 import numpy as np
 
 from admemo.sim.geometry import Intersection
-from admemo.sim.render import Box, CameraRenderer, decode_image, encode_png, make_intrinsics
+from admemo.schema.images import decode_image, encode_png
+from admemo.sim.render import Box, CameraRenderer, make_intrinsics
 
 
 def test_render_shapes_and_occlusion():

@@ -26,7 +26,7 @@ from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END,
                                   render_answer, render_driving, render_memory_block, render_tokens)
 from admemo.agent.spec import AgentSpec
 from admemo.schema.clip import DT_S, FRAME_TOL_S, FRAMES_PER_KEYFRAME, MCQ, CameraFrames, Clip, ClipError
-from admemo.sim.render import decode_frame
+from admemo.schema.images import decode_frame
 from admemo.trajectory.views import future_xy, history_xy
 
 

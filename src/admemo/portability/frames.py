@@ -83,7 +83,7 @@ def clip_source(path: str | Path, clip_id: str | None = None, cameras: list[str]
     cameras: None = the clip's first camera; times are the first camera's frame times."""
     from admemo.schema.clip import FRAME_TOL_S
     from admemo.schema.io import read_clip, read_clips
-    from admemo.sim.render import decode_frame
+    from admemo.schema.images import decode_frame
     path = Path(path)
     if not path.exists():
         raise MissingFileError(f"{path}: no such clip file")

@@ -9,15 +9,14 @@ for these non-intersecting convex objects.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 
 import numpy as np
 from PIL import Image, ImageDraw
 
 from admemo.geometry.boxes import box_corners_3d
-from admemo.errors import AdmemoError
-from admemo.schema.clip import CameraIntrinsics, ClipError
+from admemo.schema.clip import CameraIntrinsics
+from admemo.schema.images import encode_png
 from admemo.sim.camera import camera_pose, project, to_cam
 from admemo.sim.geometry import Intersection
 
@@ -193,38 +192,6 @@ class CameraRenderer:
                 continue
             draw.polygon([(min(max(u, -4 * W), 5 * W), min(max(v, -4 * H), 5 * H)) for u, v in uv], fill=col)
         return np.asarray(img)
-
-
-def encode_png(img: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
-
-
-class UndecodableImage(AdmemoError):
-    """Image bytes that do not decode; ``problem`` says why (the message adds where)."""
-
-    def __init__(self, where: str, problem: str):
-        self.problem = problem
-        super().__init__(f"{where}: {problem}")
-
-
-def decode_image(data: bytes, where: str = "image") -> np.ndarray:
-    """(H, W, 3) uint8 of PNG/JPEG bytes; UndecodableImage naming ``where`` if they do not decode (a header
-    intact over corrupt data passes validation, which reads only the header)."""
-    try:
-        with Image.open(io.BytesIO(data)) as im:
-            return np.asarray(im.convert("RGB"))
-    except (OSError, ValueError, SyntaxError, EOFError, Image.DecompressionBombError) as e:
-        raise UndecodableImage(where, f"is not a decodable PNG/JPEG ({type(e).__name__}: {e})") from None
-
-
-def decode_frame(clip_id: str, cam, i: int) -> np.ndarray:
-    """Frame ``i`` of camera ``cam`` (a CameraFrames) of clip ``clip_id``; a ClipError names clip, camera and frame."""
-    try:
-        return decode_image(cam.images[i])
-    except UndecodableImage as e:
-        raise ClipError(clip_id, f"cameras[{cam.name!r}].images[{i}] (t = {float(cam.t_s[i]):.2f} s)", e.problem) from None
 
 
 def vehicle_color(track_id: str) -> np.ndarray:

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from admemo.metrics.core import MetricsConfig
-from admemo.sim.render import decode_frame, vehicle_color
+from admemo.schema.images import decode_frame
+from admemo.sim.render import vehicle_color
 
 EGO_LWH_M = MetricsConfig().box_lwh_m
 """The ego box drawn in the BEV: the metrics' ego box (length, width, height, m)."""

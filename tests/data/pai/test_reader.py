@@ -14,7 +14,7 @@ from admemo.data.pai.egomotion import read_egomotion
 from admemo.data.pai.obstacles import map_class
 from admemo.errors import AdmemoError
 from admemo.geometry.ftheta import project, rig_to_camera
-from admemo.sim.render import decode_image
+from admemo.schema.images import decode_image
 from admemo.trajectory.frames import wrap_angle
 
 from . import fixture as fx

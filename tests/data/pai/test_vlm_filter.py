@@ -10,7 +10,7 @@ pytest.importorskip("openai")
 
 from admemo.data.pai.build import PaiConfig, build_pai  # noqa: E402
 from admemo.errors import AdmemoError  # noqa: E402
-from admemo.portability.openai_answerer import EndpointError  # noqa: E402
+from admemo.vlm import EndpointError  # noqa: E402
 from tests.portability.test_openai_answerer import Server, reply  # noqa: E402
 
 
@@ -63,3 +63,22 @@ def test_a_dead_endpoint_stops_the_job(pai_batch_root, tmp_path, server, monkeyp
 def test_vlm_url_needs_a_model(tmp_path):
     with pytest.raises(AdmemoError, match="PaiConfig.vlm_model"):
         PaiConfig(root=tmp_path, vlm_url="http://x/v1")
+
+
+def test_requests_are_the_answerers_so_an_earlier_runs_cache_still_answers(tmp_path, monkeypatch):
+    """The filter asks through admemo.vlm itself; its request (and so its cache key) is the one the portability
+    answerer sent for the same question, so replies cached by an earlier run are found."""
+    import numpy as np
+
+    from admemo.data.pai.vlm_filter import OPTIONS, QUESTION, make_filter
+    from admemo.portability.openai_answerer import OpenAIAnswerer, OpenAIConfig
+    monkeypatch.setenv("ADMEMO_TEST_KEY", "test-key")
+    cfg = PaiConfig(root=tmp_path, out=tmp_path / "o", vlm_url="http://127.0.0.1:9/v1", vlm_model="vlm",
+                    vlm_key_env="ADMEMO_TEST_KEY", vlm_width=32)
+    filt = make_filter(cfg)
+    old = OpenAIAnswerer(OpenAIConfig(base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
+                                      cache_dir=cfg.out / "vlm_cache", concurrency=1, max_tokens=64))
+    frames = np.random.default_rng(0).integers(0, 255, (4, 8, 16, 3), dtype=np.uint8)
+    body = filt.request_body(frames)
+    assert body == old.request_body(frames, None, QUESTION, OPTIONS)
+    assert filt.client.key(body) == old.cache_key(old.request_body(frames, None, QUESTION, OPTIONS))

@@ -6,7 +6,7 @@ from admemo.geometry import track_speeds
 from admemo.sim.camera import camera_pose, default_rig, project, to_cam
 from admemo.sim.general.render import LAMP_ON, render_frames
 from admemo.sim.general.visibility import visible_agents
-from admemo.sim.render import decode_image
+from admemo.schema.images import decode_image
 
 
 def _agent(clip, aid):

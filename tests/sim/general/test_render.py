@@ -7,7 +7,7 @@ import numpy as np
 from admemo.sim.camera import default_rig
 from admemo.sim.general.render import render_frames, render_rig
 from admemo.sim.general.visibility import visible_agents
-from admemo.sim.render import decode_image
+from admemo.schema.images import decode_image
 
 
 def test_render_rig_frames_validate_and_are_deterministic(get_scenes):

@@ -42,8 +42,8 @@ from admemo.data.pai.vlm_filter import make_filter
 from admemo.data.splits import write_splits
 from admemo.errors import AdmemoError, MissingFileError
 from admemo.logs import JobSummary
-from admemo.portability.openai_answerer import EndpointError
 from admemo.schema.io import ClipWriter, read_clips
+from admemo.vlm.client import EndpointError
 
 log = logging.getLogger("admemo.data.pai")
 DEFAULT_CAMERAS = ("camera_front_wide_120fov",)

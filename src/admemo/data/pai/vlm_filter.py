@@ -7,12 +7,12 @@ around the ego's slowest moment (the latest frames at or before t_slow - 3, -2, 
 starts later than that uses what it has), resized to ``vlm_width`` px. A "no" skips the clip
 (reason ``vlm_not_allway``); a reply with no option letter skips it as ``vlm_no_answer``.
 
-Client: :class:`admemo.portability.openai_answerer.OpenAIAnswerer` (retries, key from an environment
-variable, never logged). Resumable twice over: replies are cached on disk (``OUT/vlm_cache``, keyed by
-the request), and every decision is appended to ``OUT/vlm_decisions.jsonl`` (one JSON object per
-line: clip_id, keep, letter, reply), which a rerun reads first. An endpoint that keeps failing
-raises :class:`~admemo.portability.openai_answerer.EndpointError` and stops the job (finished shards
-stay) rather than skipping every clip.
+Client: the shared :class:`admemo.vlm.VLMClient` (retries, key from an environment variable, never logged);
+the reply's letter is read by :func:`admemo.vlm.choice.extract_letter`, the rule of the portability answerers.
+Resumable twice over: replies are cached on disk (``OUT/vlm_cache``, keyed by the request), and every decision
+is appended to ``OUT/vlm_decisions.jsonl`` (one JSON object per line: clip_id, keep, letter, reply), which a
+rerun reads first. An endpoint that keeps failing raises :class:`admemo.vlm.EndpointError` and stops the job
+(finished shards stay) rather than skipping every clip.
 """
 
 from __future__ import annotations
@@ -26,11 +26,16 @@ import numpy as np
 from admemo.data.pai.cameras import camera_frames
 from admemo.data.pai.egomotion import read_egomotion, timeline_us
 from admemo.data.pai.layout import EGOMOTION, ROLE, PaiDataset, PaiSkip
-from admemo.sim.render import decode_frame
+from admemo.schema.images import decode_frame
+from admemo.vlm.choice import extract_letter
 
 QUESTION = ("Look at these front-camera frames from a car. Is the car at, or driving up to, an all-way stop "
             "intersection (a stop sign on every approach, e.g. an 'ALL WAY' plate under the stop sign)?")
 OPTIONS = ("yes", "no")
+PROMPT = (f"Question: {QUESTION}\nOptions: " + " ".join(f"{chr(ord('A') + i)}. {o}" for i, o in enumerate(OPTIONS))
+          + "\nAnswer with the letter of the correct option.")
+"""The text sent before the frames (the portability answerers' multiple-choice wording, so cached replies stay)."""
+MAX_TOKENS = 64
 FRAME_OFFSETS_S = (3.0, 2.0, 1.0, 0.0)
 
 
@@ -48,10 +53,10 @@ def filter_frames(ds: PaiDataset, clip_id: str, camera: str, width: int) -> np.n
 
 
 class AllwayFilter:
-    """Asks ``answerer`` (an :class:`~admemo.portability.answerers.Answerer`) whether a clip is an all-way stop."""
+    """Asks the VLM behind ``client`` (an :class:`admemo.vlm.VLMClient`) whether a clip is an all-way stop."""
 
-    def __init__(self, answerer, camera: str, width: int, decisions: Path):
-        self.answerer, self.camera, self.width, self.path = answerer, camera, width, Path(decisions)
+    def __init__(self, client, camera: str, width: int, decisions: Path):
+        self.client, self.camera, self.width, self.path = client, camera, width, Path(decisions)
         self.known: dict[str, bool] = {}
         if self.path.exists():
             for line in self.path.read_text().splitlines():
@@ -61,16 +66,30 @@ class AllwayFilter:
                 except (ValueError, KeyError, TypeError):
                     continue  # a line cut short by a kill: that clip is asked again
 
+    def request_body(self, frames: np.ndarray) -> dict:
+        """The chat request: :data:`PROMPT`, then the frames as PNG images (temperature 0, :data:`MAX_TOKENS`)."""
+        from admemo.vlm.messages import user_message
+        return self.client.body([user_message(PROMPT, np.asarray(frames, np.uint8))])
+
+    def ask(self, frames: np.ndarray) -> tuple[str | None, str, str | None]:
+        """(option letter or None, reply text, why there is no letter): a malformed reply is no letter."""
+        from admemo.vlm.client import MalformedReply
+        try:
+            content = self.client.complete(self.request_body(frames), label=QUESTION[:60]).content
+        except MalformedReply as e:
+            return None, "", str(e)
+        letter = extract_letter(content, len(OPTIONS))
+        return letter, content.strip(), None if letter else "no option letter in the reply"
+
     def keep(self, ds: PaiDataset, clip_id: str) -> bool:
         """True if the VLM says yes; PaiSkip(vlm_no_answer) when its reply has no option letter."""
         if clip_id in self.known:
             return self.known[clip_id]
-        frames = filter_frames(ds, clip_id, self.camera, self.width)
-        a = self.answerer.answer(frames, None, QUESTION, OPTIONS)
-        if a.letter is None:
-            raise PaiSkip(clip_id, "vlm_no_answer", (a.error or "no option letter") + f": {a.text[:120]!r}")
-        keep = a.letter == "A"
-        line = json.dumps({"clip_id": clip_id, "keep": keep, "letter": a.letter, "reply": a.text[:500]}) + "\n"
+        letter, text, error = self.ask(filter_frames(ds, clip_id, self.camera, self.width))
+        if letter is None:
+            raise PaiSkip(clip_id, "vlm_no_answer", (error or "no option letter") + f": {text[:120]!r}")
+        keep = letter == "A"
+        line = json.dumps({"clip_id": clip_id, "keep": keep, "letter": letter, "reply": text[:500]}) + "\n"
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)  # one write per line: workers interleave whole lines
         try:
             os.write(fd, line.encode())
@@ -82,8 +101,8 @@ class AllwayFilter:
 
 def make_filter(cfg) -> AllwayFilter:
     """The filter of a :class:`~admemo.data.pai.build.PaiConfig` with ``vlm_url`` set."""
-    from admemo.portability.openai_answerer import OpenAIAnswerer, OpenAIConfig
+    from admemo.vlm.client import VLMClient, VLMConfig
 
-    ans = OpenAIAnswerer(OpenAIConfig(base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
-                                      cache_dir=cfg.out / "vlm_cache", concurrency=1, max_tokens=64))
-    return AllwayFilter(ans, cfg.cameras[0], cfg.vlm_width, cfg.out / "vlm_decisions.jsonl")
+    client = VLMClient(VLMConfig(base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
+                                 cache_dir=cfg.out / "vlm_cache", concurrency=1, temperature=0.0, max_tokens=MAX_TOKENS))
+    return AllwayFilter(client, cfg.cameras[0], cfg.vlm_width, cfg.out / "vlm_decisions.jsonl")

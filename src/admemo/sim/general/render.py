@@ -22,8 +22,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from admemo.schema.clip import AGENT_STATES, CameraFrames, CameraIntrinsics
+from admemo.schema.images import encode_png
 from admemo.sim.camera import camera_pose, project, to_cam
-from admemo.sim.render import ASPHALT, GRASS, SKY, TINY, WHITE, YELLOW, CameraRenderer, encode_png, vehicle_color
+from admemo.sim.render import ASPHALT, GRASS, SKY, TINY, WHITE, YELLOW, CameraRenderer, vehicle_color
 
 TINY_SIZE = TINY
 """Frame size of the tiny model (width, height) px, as the all-way-stop world."""
