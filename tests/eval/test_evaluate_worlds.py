@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from admemo.atomic import strict_json
 from admemo.errors import AdmemoError
 from admemo.eval.evaluate import (WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, select_questions,
                                   waiting_mask, world_of)
@@ -102,7 +103,8 @@ def test_allway_eval_keeps_its_rule_and_gains_fde_corner(tiny_model_factory, tin
     np.testing.assert_array_equal(w["clip_index"], allkf["clip_index"][want])
     assert r["waiting_keyframes"]["keyframes"] == int(want.sum())
     direct, _ = metrics_from_predictions(w, WAITING_METRICS)
-    assert r["waiting_keyframes"]["metrics"] == pytest.approx(direct, nan_ok=True)  # random weights may not decode
+    # random weights may not decode: a metric with no value is None in what evaluate returns, as in metrics.json
+    assert r["waiting_keyframes"]["metrics"] == pytest.approx(strict_json(direct))
     assert "go_sr" in r["waiting_keyframes"]["ci95"]
     for k in ("min_fde", "avg_fde", "ml_fde", "corner", "reader_acc_reference"):
         assert k in r["metrics"] and k in r["ci95"]

@@ -52,7 +52,7 @@ from admemo.models.registry import check_frame_sizes
 from admemo.rollout.engine import run_rollouts
 from admemo.schema.clip import DT_S, FUTURE_STEPS, Clip, world_of
 from admemo.schema.io import SkipReport, check_disjoint_splits, read_clips
-from admemo.atomic import write_json, write_jsonl
+from admemo.atomic import strict_json, write_json, write_jsonl
 from admemo.training.common import environment
 
 log = logging.getLogger(__name__)
@@ -255,6 +255,9 @@ of the remaining wait)."""
 
 
 def evaluate(cfg: EvalConfig, policy=None) -> dict:
+    """Evaluate ``cfg.model`` (or ``policy``) on ``cfg.split``; writes the files of the module docstring and returns
+    the summary as ``metrics.json`` holds it (strict JSON: a metric with no value is None, not NaN), so a fresh run
+    and a file read back give the same dict."""
     policy = policy or load_policy(cfg.model)
     policy.eval()
     spec = resolve_eval_spec(policy, cfg)
@@ -385,6 +388,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     if memory_error:
         summary["memory_metrics_error"] = memory_error
     write_json(out / "metrics.json", {**summary, "environment": environment()})  # what the numbers depend on
+    summary = strict_json(summary)  # the caller gets what metrics.json holds (a NaN as None), fresh or read back
     print(table)
     if report.count:
         log.warning("eval: %s", report.summary())
