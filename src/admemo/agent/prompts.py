@@ -26,7 +26,7 @@ from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END,
                                   render_answer, render_driving, render_memory_block, render_tokens)
 from admemo.agent.spec import AgentSpec
 from admemo.schema.clip import DT_S, FRAME_TOL_S, FRAMES_PER_KEYFRAME, MCQ, CameraFrames, Clip, ClipError
-from admemo.sim.render import decode_frame
+from admemo.schema.images import decode_frame
 from admemo.trajectory.views import future_xy, history_xy
 
 
@@ -93,7 +93,7 @@ class ClipFrames:
 
 def memory_section(spec: AgentSpec, entries: list[str | None]) -> str:
     """The prompt's memory block (``Memory:`` + entries newest first + newline); empty in memory mode ``none``."""
-    if spec.memory_mode == "none":
+    if not spec.memory_mode.shows_memory:
         return ""
     return "Memory:\n" + render_memory_block(entries, window=spec.window) + "\n"
 
