@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from admemo.data.allway import BuildConfig, build
-from admemo.eval.reproduce import TINY_MODEL
+from admemo.models.tiny.configuration_tiny import TINY_MODEL
 from admemo.schema.io import read_clips
 from admemo.training.samples import clip_samples, count_samples
 from admemo.training.sft import SFTConfig, build_model, micro_split, rehearsal, spec_for, step_parts

@@ -14,7 +14,9 @@ imported) and they count:
 Not counted: ``importlib.import_module`` of a computed name (none import admemo modules).
 
 The rules: no cycle between nodes (a strongly connected component of more than one node, e.g.
-``admemo.eval <-> admemo.training``), and no import of ``admemo.cli`` outside ``src/admemo/cli/``.
+``admemo.eval <-> admemo.training``), and no import of ``admemo.cli`` outside ``src/admemo/cli/``. Inside the
+packages of :data:`NO_INNER_CYCLES` the same holds one level down: the graph of their modules (a module imports
+another of the package, ``from admemo.reproduce import allway`` included) has no cycle either.
 
 ``python -m tests.test_import_graph`` prints the graph (each node, the nodes it imports and how many import
 sites) and any cycle with the import sites of its edges.
@@ -143,6 +145,33 @@ def describe_cycle(g, comp: list[str]) -> str:
     return "\n".join(lines)
 
 
+NO_INNER_CYCLES = ("admemo.reproduce",)
+"""Packages whose modules must not import each other in a cycle."""
+
+
+def module_graph(package: str) -> dict[str, dict[str, list[str]]]:
+    """module -> imported module -> import sites, for the modules of ``package`` importing each other (a
+    ``from package import name`` whose name is a module of it is an edge to that module)."""
+    root = PKG.joinpath(*package.split(".")[1:])
+    g: dict[str, dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
+    for path in sorted(root.rglob("*.py")):
+        module = _module_name(path)
+        g[module]
+        tree = ast.parse(path.read_text(), str(path))
+        for line, target in _targets(tree, module, path.name == "__init__.py"):
+            targets = [target]
+            if target == package:  # ``from admemo.reproduce import allway``: the names that are its modules
+                node = next(n for n in ast.walk(tree) if getattr(n, "lineno", None) == line
+                            and isinstance(n, ast.ImportFrom))
+                subs = [f"{package}.{a.name}" for a in node.names if (root / f"{a.name}.py").exists()
+                        or (root / a.name / "__init__.py").exists()]
+                targets = subs or targets
+            for t in targets:
+                if (t == package or t.startswith(package + ".")) and t != module:
+                    g[module][t].append(f"{path.relative_to(SRC.parent)}:{line}")
+    return {a: dict(bs) for a, bs in g.items()}
+
+
 def cli_imports_outside_cli(sites=None) -> list[str]:
     return sorted(f"{where} imports admemo.cli" for a, b, where in (sites if sites is not None else import_sites())
                   if b == f"{ROOT}.cli" and a != f"{ROOT}.cli")
@@ -153,6 +182,36 @@ def test_no_cycle_between_top_level_parts():
     assert len(g) > 10, "the graph found almost no admemo imports: is SRC right?"
     found = cycles(g)
     assert not found, "cycles between admemo's parts:\n" + "\n".join(describe_cycle(g, c) for c in found)
+
+
+def test_no_cycle_between_the_modules_of_a_package():
+    for package in NO_INNER_CYCLES:
+        g = module_graph(package)
+        assert len(g) > 5, f"{package}: found almost no modules"
+        found = cycles(g, allowed={})
+        assert not found, f"cycles between the modules of {package}:\n" + "\n".join(
+            " <-> ".join(c) + "".join(f"\n  {a} -> {b}: {', '.join(g[a][b])}" for a in c for b in c if b in g[a])
+            for c in found)
+
+
+def test_the_reproduction_sits_above_eval():
+    """``admemo.reproduce`` orchestrates ``eval`` (and training, data, ...); nothing under those imports it back."""
+    g = graph()
+    assert "admemo.eval" in g.get("admemo.reproduce", {})
+    assert [a for a, bs in g.items() if "admemo.reproduce" in bs and a != "admemo.cli"] == []
+
+
+def test_the_module_graph_sees_package_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "admemo" / "p"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("from admemo.p.a import x\n")
+    (pkg / "a.py").write_text("from admemo.p import b\nx = 1\n")
+    (pkg / "b.py").write_text("def f():\n    from admemo.p.a import x\n")
+    monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path)
+    monkeypatch.setattr(sys.modules[__name__], "PKG", tmp_path / "admemo")
+    g = module_graph("admemo.p")
+    assert set(g["admemo.p.a"]) == {"admemo.p.b"} and set(g["admemo.p.b"]) == {"admemo.p.a"}
+    assert cycles(g, allowed={}) == [["admemo.p.a", "admemo.p.b"]]
 
 
 def test_no_import_of_the_cli_outside_the_cli():
@@ -192,6 +251,10 @@ def main() -> int:
     print("cycles:" if found else "cycles: none")
     for c in found:
         print(describe_cycle(g, c))
+    for package in NO_INNER_CYCLES:
+        inner = cycles(module_graph(package), allowed={})
+        print(f"cycles between the modules of {package}: " + ("none" if not inner else "; ".join(map(" <-> ".join, inner))))
+        found = found or inner
     bad = cli_imports_outside_cli(sites)
     print("imports of admemo.cli outside cli/: " + ("none" if not bad else ""))
     for b in bad:

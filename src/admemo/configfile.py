@@ -50,7 +50,8 @@ def save_config(path: Path, cfg, **extra) -> Path:
 
 
 def load_config(cls, path: Path):
-    """Read a config written by :func:`save_config` (or a bare dict of fields) as a ``cls``."""
+    """Read a config written by :func:`save_config` (or a bare dict of fields) as a ``cls`` (a file saved under one of
+    ``cls.former_class_names``, where the class lived before, reads too)."""
     path = Path(path)
     try:
         d = json.loads(path.read_text())
@@ -61,7 +62,7 @@ def load_config(cls, path: Path):
     if isinstance(d, dict) and isinstance(d.get("config"), dict):
         saved = d.get("config_class")
         mine = f"{cls.__module__}:{cls.__qualname__}"
-        if saved is not None and saved != mine:
+        if saved is not None and saved != mine and saved not in getattr(cls, "former_class_names", ()):
             raise AdmemoError(f"--config {path}: is a {saved} config, this command takes {mine}")
         d = d["config"]
     if not isinstance(d, dict):

@@ -10,7 +10,7 @@ from admemo.configfile import config_from_dict, config_to_dict, load_config, sav
 from admemo.data.allway import BuildConfig
 from admemo.errors import AdmemoError
 from admemo.eval.evaluate import EvalConfig
-from admemo.eval.reproduce import ReproduceConfig
+from admemo.reproduce import ReproduceConfig
 from admemo.training.rl.trainer import RLConfig
 from admemo.training.sft import SFTConfig
 

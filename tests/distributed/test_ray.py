@@ -49,7 +49,7 @@ def test_eval_batches_as_ray_tasks_give_identical_results(cluster, tiny_data, ti
 
 
 def test_stages_as_ray_tasks_follow_dependencies_and_report_failures(cluster, tmp_path):
-    from admemo.eval.stages import done, run_stages
+    from admemo.reproduce.stages import done, run_stages
     out = tmp_path / "r"
 
     def write(name, *need):

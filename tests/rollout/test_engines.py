@@ -198,6 +198,6 @@ def test_hf_backend_request_seeds_are_batch_independent():
 
 def test_nothing_of_ray_or_vllm_is_imported_unless_asked_for():
     code = ("import sys, admemo.training.rl.trainer, admemo.training.sft, admemo.eval.evaluate, admemo.data.allway, "
-            "admemo.eval.reproduce, admemo.rollout.engines; print(sorted({'ray', 'vllm'} & set(sys.modules)))")
+            "admemo.reproduce, admemo.rollout.engines; print(sorted({'ray', 'vllm'} & set(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

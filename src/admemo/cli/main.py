@@ -48,7 +48,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     },
     "eval": "admemo.eval.evaluate:EvalConfig",
     "eval-closed-loop": "admemo.closedloop.evaluate:ClosedLoopConfig",
-    "reproduce": "admemo.eval.reproduce:ReproduceConfig",
+    "reproduce": "admemo.reproduce.command:ReproduceConfig",
     "plot-training": "admemo.viz.curves:PlotTrainingCmd",
     "viz": "admemo.viz.episode:VizCmd",
     "memory": {"write": "admemo.portability.writer:MemoryWriteCmd", "bench": "admemo.portability.bench:BenchCmd"},

@@ -2,8 +2,8 @@
 
 Ray is the scheduler here (resources, placement, retries of lost workers); admemo only says what the tasks are.
 Each task is the function the local path runs (a data shard: ``builder.run_shard``; an eval batch: the rollouts
-of :func:`admemo.rollout.engine.run_rollouts`; a stage: :func:`admemo.eval.stages.run_stage`, submitted by
-:func:`admemo.eval.stages.run_stages_ray`) and writes or returns the same thing, so the files a job leaves are the
+of :func:`admemo.rollout.engine.run_rollouts`; a stage: :func:`admemo.reproduce.stages.run_stage`, submitted by
+:func:`admemo.reproduce.stages.run_stages_ray`) and writes or returns the same thing, so the files a job leaves are the
 local path's:
 
 - data: shards are written by the tasks into ``OUT/shards`` (a filesystem every node sees, on a cluster), the

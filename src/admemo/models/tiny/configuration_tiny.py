@@ -28,6 +28,10 @@ LEGACY_VISION = {"vision_pool": "avg", "vision_center": False}
 """The image encoder of models saved before ``vision_pool`` / ``vision_center`` existed."""
 
 
+TINY_MODEL = dict(hidden_size=96, num_layers=3, num_heads=4, intermediate_size=256)
+"""Sizes of the tiny VLA of the CPU reproductions (``SFTConfig.tiny`` of ``admemo reproduce --preset quick|standard``)."""
+
+
 @strict
 class TinyVLAConfig(PreTrainedConfig):
     """Sizes of the tiny VLA. The decoder is a Llama-style ``transformers`` model, random init."""

@@ -7,8 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from admemo.eval.reproduce import ReproduceConfig, reproduce
-from admemo.eval.reproduce_general import GENERAL_PRESETS, ROWS, TABLE3_KEYS, TABLE3_ROWS
+from admemo.reproduce import ReproduceConfig, reproduce
+from admemo.reproduce.general_report import TABLE3_KEYS
+from admemo.reproduce.presets import GENERAL_PRESETS
+from admemo.reproduce.rows import GENERAL_ROWS, TABLE3_ROWS
+
+ROWS = [r.name for r in GENERAL_ROWS]
 
 SMALL = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
 OV = dict(clips=10, shard_size=14, window=8,
@@ -37,7 +41,7 @@ def test_tables_and_results(run):
         assert section in tables, section
     saved = json.loads((g / "results.json").read_text())
     assert set(saved["results"]) == set(ROWS) and set(saved["ci95"]) == set(ROWS)
-    for row in TABLE3_ROWS:
+    for row in (r.name for r in TABLE3_ROWS):
         assert set(TABLE3_KEYS) <= set(saved["results"][row]) and set(TABLE3_KEYS) <= set(saved["ci95"][row])
     assert set(saved["paired_vs_no_memory"]) == {"CoT mem. (SFT only) - No mem. (SFT only)",
                                                  "AD-Memo (SFT only) - No mem. (SFT only)",
@@ -55,7 +59,7 @@ def test_tables_and_results(run):
     hard = list(read_clips(g / "data_hard" / "sft.parquet"))
     assert hard and all(c.meta["question_type"] == "hard" for c in hard)
     assert json.dumps(res["results"], sort_keys=True) == json.dumps(saved["results"], sort_keys=True)
-    # portability (issue 13): AD-Memo trained on the same curation's unmerged memory, both models' own memory
+    # portability: AD-Memo trained on the same curation's unmerged memory, both models' own memory
     unm = {c.clip_id: c for c in read_clips(g / "data_unmerged" / "sft.parquet")}
     for c in read_clips(g / "data" / "sft.parquet"):
         assert [k.memory for k in unm[c.clip_id].keyframes] == c.meta["memory_unmerged"]

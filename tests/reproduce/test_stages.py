@@ -7,7 +7,7 @@ import time
 import pytest
 
 from admemo.errors import AdmemoError
-from admemo.eval.stages import estimated_seconds, invalidate, priority_order, run_stages
+from admemo.reproduce.stages import estimated_seconds, invalidate, priority_order, run_stages
 
 
 def _record(path, name):
@@ -152,7 +152,7 @@ def test_invalidate_removes_the_stage_and_everything_after_it(tmp_path):
 
 def test_progress_lines_count_stages_and_scale_the_estimate(tmp_path, capfd):
     """One line per stage start and end (k/N, elapsed, estimated time left); with workers, from each process."""
-    from admemo.eval.stages import progress_line
+    from admemo.reproduce.stages import progress_line
     secs = {"a": 100.0, "b": 100.0, "c": 200.0}.__getitem__
     stages = {n: ([], lambda: time.sleep(0.05)) for n in ("a", "b", "c")}
     run_stages(tmp_path, stages, workers=2, seconds=secs)
@@ -169,7 +169,7 @@ def test_progress_lines_count_stages_and_scale_the_estimate(tmp_path, capfd):
 
 
 def test_a_long_stage_is_reported_while_it_runs(tmp_path, capfd, monkeypatch):
-    from admemo.eval import stages as S
+    from admemo.reproduce import stages as S
     monkeypatch.setattr(S, "HEARTBEAT_S", 0.2)
     run_stages(tmp_path, {"slow": ([], lambda: time.sleep(1.0)), "quick": ([], lambda: None)}, workers=2)
     beats = [ln for ln in capfd.readouterr().out.splitlines() if "running: " in ln]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from admemo.eval.evaluate import EvalConfig, evaluate
-from admemo.eval.reproduce import ReproduceConfig, reproduce
+from admemo.reproduce import ReproduceConfig, reproduce
 
 SMALL = dict(hidden_size=32, num_layers=2, num_heads=2, intermediate_size=64)
 
@@ -106,7 +106,8 @@ def test_reduced_reproduce(tmp_path):
 
 
 def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
-    from admemo.eval.reproduce import PRESETS, preset_of
+    from admemo.reproduce.command import preset_of
+    from admemo.reproduce.presets import PRESETS
     p = preset_of(ReproduceConfig(out=tmp_path, preset="quick", response_order="cot-traj-mem"))
     assert p.sft == {**PRESETS["quick"].sft, "response_order": "cot-traj-mem"} and p.rl == PRESETS["quick"].rl
     assert preset_of(ReproduceConfig(out=tmp_path, preset="quick")) == PRESETS["quick"]  # quick: the paper's order
@@ -119,7 +120,8 @@ def test_response_order_reaches_every_sft_row_and_nothing_else(tmp_path):
 
 def _stage_graph(tmp_path, monkeypatch, **cfg):
     """The stage graph a reproduction would run (the stages before it are marked done, nothing trains)."""
-    import admemo.eval.reproduce as R
+    import admemo.reproduce.allway as A
+    import admemo.reproduce.command as R
     (tmp_path / "stages").mkdir(parents=True)
     for n in ("data", "text", "perception"):
         (tmp_path / "stages" / f"{n}.done").write_text('{"seconds": 0}')
@@ -131,7 +133,7 @@ def _stage_graph(tmp_path, monkeypatch, **cfg):
     def capture(out, stages, workers, **kw):
         got.update(stages)
         raise Captured()
-    monkeypatch.setattr(R, "run_stages", capture)
+    monkeypatch.setattr(A, "run_stages", capture)
     with pytest.raises(Captured):
         R.reproduce(R.ReproduceConfig(out=tmp_path, **cfg))
     return got
@@ -150,7 +152,7 @@ def test_quick_leaves_the_cot_rows_out_and_standard_runs_them(tmp_path, monkeypa
 
 def test_modes_need_no_memory_and_ad_memo(tmp_path):
     from admemo.errors import AdmemoError
-    from admemo.eval.reproduce import preset_of
+    from admemo.reproduce.command import preset_of
     with pytest.raises(AdmemoError, match="need 'none' and 'ours'"):
         preset_of(ReproduceConfig(out=tmp_path, preset="quick", overrides={"modes": ("none", "cot")}))
     with pytest.raises(AdmemoError, match="each once"):
@@ -158,7 +160,8 @@ def test_modes_need_no_memory_and_ad_memo(tmp_path):
 
 
 def test_rl_ablations_option_overrides_the_preset(tmp_path):
-    from admemo.eval.reproduce import PRESETS, ReproduceConfig, preset_of
+    from admemo.reproduce.command import ReproduceConfig, preset_of
+    from admemo.reproduce.presets import PRESETS
     assert not PRESETS["standard"].rl_ablations and not PRESETS["quick"].rl_ablations and PRESETS["full"].rl_ablations
     assert preset_of(ReproduceConfig(out=tmp_path, preset="standard", rl_ablations=True)).rl_ablations
     assert not preset_of(ReproduceConfig(out=tmp_path, preset="full", rl_ablations=False)).rl_ablations
