@@ -98,9 +98,9 @@ class Done(Exception):
 
 
 def fake_run_stages(out, stages, workers, **kw):
-    REC.append({"graph": {n: list(d) for n, (d, _) in stages.items()}})
-    for n, (_, fn) in stages.items():
-        call(n, fn)
+    REC.append({"graph": {n: list(st[0]) for n, st in stages.items()}})
+    for n, st in stages.items():
+        call(n, st[1])
     raise Done()
 
 

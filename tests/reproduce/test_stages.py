@@ -7,7 +7,7 @@ import time
 import pytest
 
 from admemo.errors import AdmemoError
-from admemo.reproduce.stages import estimated_seconds, invalidate, priority_order, run_stages
+from admemo.reproduce.stages import DEFAULT_SECONDS, Stage, estimated_seconds, invalidate, priority_order, run_stages
 
 
 def _record(path, name):
@@ -38,10 +38,11 @@ def test_priority_refuses_unknown_dependencies_and_cycles():
         priority_order({"a": (["b"], None), "b": (["a"], None)})
 
 
-def test_estimated_seconds_takes_the_longest_prefix():
-    assert estimated_seconds("sft_ours") > estimated_seconds("sft_none_seed1") == estimated_seconds("sft_none")
-    assert estimated_seconds("eval_horizon_ours_T8") < estimated_seconds("eval_rl_ours_dacapo")
-    assert estimated_seconds("something_else") == 100.0
+def test_a_stage_carries_its_estimate_and_a_plain_pair_the_default():
+    assert estimated_seconds(Stage([], None, 917.0)) == 917.0 and estimated_seconds(([], None)) == DEFAULT_SECONDS
+    stages = {"a": Stage([], None, 10.0), "a2": Stage(["a"], None, 1.0), "b": Stage([], None, 5.0),
+              "b2": Stage(["b"], None, 20.0), "c": ([], None)}  # levels: a 11, a2 1, b 25, b2 20, c 100
+    assert priority_order(stages) == ["c", "b", "b2", "a", "a2"]
 
 
 def test_a_free_worker_takes_every_ready_stage_while_the_other_runs_the_long_one(tmp_path):

@@ -5,7 +5,7 @@ and the perception warm-up with its check. The graph (:mod:`admemo.reproduce.sta
 per memory mode and the evals of the SFT rows (:data:`admemo.reproduce.rows.SFT_ROWS`), the memory-use eval, the SFT
 rows over extra seeds, the compute-matched rows, the Da Capo rows and the Table 2 variants (and their extra seeds), the
 lambda_VQA ablation, the memory-horizon sweeps, portability and the closed loop. Each builder below returns its part
-of the graph, ``{name: (deps, fn)}``; :func:`run_graph` runs them all (the report,
+of the graph, ``{name: Stage(deps, fn, estimated seconds)}`` (:mod:`admemo.reproduce.estimates`); :func:`run_graph` runs them all (the report,
 :mod:`admemo.reproduce.allway_report`, reads what they wrote).
 """
 
@@ -24,7 +24,8 @@ from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.eval.seeds import SeedPlan, rl_run, sft_eval, sft_run
 from admemo.reproduce.presets import Preset
 from admemo.reproduce.rows import ABLATION_ROWS, MATCHED_ROWS, RL_ROWS, SFT_ROWS, Row
-from admemo.reproduce.stages import run_stage, run_stages
+from admemo.reproduce import estimates
+from admemo.reproduce.stages import Stage, run_stage, run_stages
 from admemo.training.common import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -98,18 +99,22 @@ def lam_tag(lam: float) -> str:
     return f"rl_ours_dacapo_lam{lam:g}".replace(".", "p").replace("-", "m")
 
 
-def eval_stage(run: AllwayRun, model: str, mode: str, ref_kind: str, tag: str, deps: list[str], **kw) -> dict:
+def eval_stage(run: AllwayRun, model: str, mode: str, ref_kind: str, tag: str, deps: list[str], seconds: float,
+               **kw) -> dict:
     """``{eval_TAG: ...}``: the eval of the model of run ``OUT/model`` into OUT/eval/TAG (``kw`` over the preset's)."""
     p, o = run.p, run.out / "eval" / tag
     horizon = kw.pop("horizon", p.window)
-    return {f"eval_{tag}": (deps, lambda: evaluate(EvalConfig(
+    return {f"eval_{tag}": Stage(deps, lambda: evaluate(EvalConfig(
         model=run.out / model / "model", data=run.data, out=o, memory_mode=mode, reference_kind=ref_kind,
-        horizon=horizon, seed=run.seed, name=tag, skip_invalid=run.skip_invalid, split=run.split, **{**p.eval, **kw})))}
+        horizon=horizon, seed=run.seed, name=tag, skip_invalid=run.skip_invalid, split=run.split, **{**p.eval, **kw})),
+        seconds)}
 
 
 def row_eval(run: AllwayRun, row: Row, **kw) -> dict:
     """The eval stage of a table row."""
-    return eval_stage(run, row.run, row.memory_mode, row.reference_kind, row.tag, [row.run], **kw)
+    trained = "sft" if row.variant == "sft" else "rl"
+    return eval_stage(run, row.run, row.memory_mode, row.reference_kind, row.tag, [row.run],
+                      estimates.evaluation(row.mode, trained), **kw)
 
 
 def blank_frames(mode: str) -> dict:
@@ -124,19 +129,19 @@ def learnability_stage(run: AllwayRun) -> dict:
         return {}
     from admemo.training.learnability import LearnabilityConfig
     kw = dict(run.init) or ({"tiny": p.sft["tiny"]} if "tiny" in p.sft else {})
-    return {"learnability": ([], lambda: LearnabilityConfig(
+    return {"learnability": Stage([], lambda: LearnabilityConfig(
         data=run.data, out=run.out / "learnability", window=p.window, seed=run.seed, eval_split=run.split,
-        **{**kw, **p.learnability}).run())}
+        **{**kw, **p.learnability}).run(), estimates.LEARNABILITY_SECONDS)}
 
 
 def sft_stages(run: AllwayRun) -> dict:
     """SFT per memory mode, the evals of the SFT rows, the memory-use eval."""
-    stages = {f"sft_{m}": ([], lambda m=m: train_sft(run.sft(f"sft_{m}", m))) for m in run.p.modes}
+    stages = {f"sft_{m}": Stage([], lambda m=m: train_sft(run.sft(f"sft_{m}", m)), estimates.sft(m)) for m in run.p.modes}
     for row in run.sft_rows:
         stages.update(row_eval(run, row, **(blank_frames(row.mode) if row.reference is None else {})))
     if run.p.memory_use:  # does the agent read its memory? the same model with another clip's memory
         stages.update(eval_stage(run, "sft_ours", "reference", "memory", memory_use.TAG, ["sft_ours"],
-                                 memory_from="other"))
+                                 estimates.evaluation("ours", "sft"), memory_from="other"))
     return stages
 
 
@@ -145,10 +150,13 @@ def seed_sft_stages(run: AllwayRun) -> dict:
     stages = {}
     for sd, mode in itertools.product(run.plan.sft[1:], ("none", "ours")):
         tag = sft_run(mode, sd, run.seed)
-        stages[tag] = ([], lambda mode=mode, sd=sd, tag=tag: train_sft(run.sft(tag, mode, seed=sd)))
-        stages.update(eval_stage(run, tag, mode, "memory", sft_eval(mode, sd, run.seed), [tag], **blank_frames(mode)))
+        stages[tag] = Stage([], lambda mode=mode, sd=sd, tag=tag: train_sft(run.sft(tag, mode, seed=sd)),
+                            estimates.sft(mode))
+        secs = estimates.evaluation(mode, "sft")
+        stages.update(eval_stage(run, tag, mode, "memory", sft_eval(mode, sd, run.seed), [tag], secs,
+                                 **blank_frames(mode)))
         if mode == "ours":
-            stages.update(eval_stage(run, tag, "reference", "memory", sft_eval(mode, sd, run.seed, True), [tag]))
+            stages.update(eval_stage(run, tag, "reference", "memory", sft_eval(mode, sd, run.seed, True), [tag], secs))
     return stages
 
 
@@ -166,19 +174,21 @@ def matched_sft_stages(run: AllwayRun) -> dict:
     if not run.matched:
         return {}
     steps, c1_0, _ = MATCHED_ROWS
-    stages = {steps.run: (["sft_none", "sft_ours"], lambda: _steps_matched_sft(run.out, run.sft(steps.run, "none")))}
+    stages = {steps.run: Stage(["sft_none", "sft_ours"], lambda: _steps_matched_sft(run.out, run.sft(steps.run, "none")),
+                               estimates.sft(steps.mode, steps.data))}
     stages.update(row_eval(run, steps, blank_question_frames=True))
-    stages[c1_0.run] = ([], lambda: train_sft(run.sft(c1_0.run, "ours", c1=0.0)))
+    stages[c1_0.run] = Stage([], lambda: train_sft(run.sft(c1_0.run, "ours", c1=0.0)), estimates.sft(c1_0.mode, c1_0.data))
     stages.update(row_eval(run, c1_0))
     return stages
 
 
 def rl_stage(run: AllwayRun, tag: str, sft_dir: str, mode: str, variant: str, seed: int, **rl_kw) -> dict:
     """An RL run from the SFT model in OUT/``sft_dir`` (``rl_kw`` over the preset's RL fields), and its eval."""
-    stages = {tag: ([sft_dir], lambda: train_rl(run.rl(
+    stages = {tag: Stage([sft_dir], lambda: train_rl(run.rl(
         init=run.out / sft_dir / "model", data=run.data, out=run.out / tag, memory_mode=mode, variant=variant,
-        seed=seed, window=run.p.window, skip_invalid=run.skip_invalid, resume=True, **{**run.p.rl, **rl_kw})))}
-    return {**stages, **eval_stage(run, tag, mode, "memory", tag, [tag])}
+        seed=seed, window=run.p.window, skip_invalid=run.skip_invalid, resume=True, **{**run.p.rl, **rl_kw})),
+        estimates.rl(mode))}
+    return {**stages, **eval_stage(run, tag, mode, "memory", tag, [tag], estimates.evaluation(mode, "rl"))}
 
 
 def rl_stages(run: AllwayRun) -> dict:
@@ -210,8 +220,8 @@ def horizon_stages(run: AllwayRun) -> dict:
     stages, p = {}, run.p
     for mode, T in itertools.product(sweep_modes(p), p.horizons):
         tag = f"rl_{mode}_dacapo"
-        stages.update(eval_stage(run, tag, mode, "memory", f"horizon_{mode}_T{T}", [tag], horizon=T,
-                                 max_clips=p.horizon_clips, bootstrap=0))
+        stages.update(eval_stage(run, tag, mode, "memory", f"horizon_{mode}_T{T}", [tag],
+                                 estimates.HORIZON_EVAL_SECONDS, horizon=T, max_clips=p.horizon_clips, bootstrap=0))
     return stages
 
 
@@ -221,16 +231,17 @@ def portability_stage(run: AllwayRun) -> dict:
     if p.portability is None:
         return {}
     from admemo.portability.experiment import PortabilityConfig
-    return {"portability": (["rl_ours_dacapo"], lambda: PortabilityConfig(
+    return {"portability": Stage(["rl_ours_dacapo"], lambda: PortabilityConfig(
         data=run.data, out=run.out / "portability", window=p.window, memory_model=run.out / "rl_ours_dacapo" / "model",
-        seed=run.seed, split=run.split, **{**run.init, **p.portability}).run())}
+        seed=run.seed, split=run.split, **{**run.init, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
 
 
 def closed_loop_stage(run: AllwayRun) -> dict:
     """The agent drives, the others react (docs/closed-loop.md); needs the Da Capo runs."""
     if run.p.closed_loop is None:
         return {}
-    return {"closed_loop": ([f"rl_{m}_dacapo" for m in run.p.modes], lambda: closed_loop(run))}
+    return {"closed_loop": Stage([f"rl_{m}_dacapo" for m in run.p.modes], lambda: closed_loop(run),
+                                 estimates.CLOSED_LOOP_SECONDS)}
 
 
 def closed_loop(run: AllwayRun) -> None:

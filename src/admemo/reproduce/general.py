@@ -32,7 +32,8 @@ from pathlib import Path
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce.presets import GeneralPreset
 from admemo.reproduce.rows import GENERAL_ROWS, Row
-from admemo.reproduce.stages import run_stage, run_stages
+from admemo.reproduce import estimates
+from admemo.reproduce.stages import Stage, run_stage, run_stages
 from admemo.training.common import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -104,9 +105,10 @@ def sft_runs(p: GeneralPreset) -> dict[str, Row]:
 def sft_stages(run: GeneralRun) -> dict:
     """The SFT runs of the rows, from the perception warm-up (else the text model)."""
     out, p, init = run.out, run.p, sft_init(run)
-    return {name: ([], lambda name=name, row=row: train_sft(run.mk_sft(
+    return {name: Stage([], lambda name=name, row=row: train_sft(run.mk_sft(
         data=out / ("data" + (f"_{row.data}" if row.data else "")), out=out / name, memory_mode=row.mode, seed=run.seed,
-        window=p.window, skip_invalid=run.skip_invalid, **{**p.sft, **init}))) for name, row in sft_runs(p).items()}
+        window=p.window, skip_invalid=run.skip_invalid, **{**p.sft, **init})), estimates.sft(row.mode))
+        for name, row in sft_runs(p).items()}
 
 
 def learnability_stage(run: GeneralRun) -> dict:
@@ -115,27 +117,29 @@ def learnability_stage(run: GeneralRun) -> dict:
     if p.learnability is None:
         return {}
     from admemo.training.learnability import LearnabilityConfig
-    return {"learnability": ([], lambda: LearnabilityConfig(
+    return {"learnability": Stage([], lambda: LearnabilityConfig(
         data=out / "data", out=out / "learnability", window=p.window, seed=run.seed, question="hard",
-        **{**init, **({} if init else {"tiny": p.sft.get("tiny", {})}), **p.learnability}).run())}
+        **{**init, **({} if init else {"tiny": p.sft.get("tiny", {})}), **p.learnability}).run(),
+        estimates.LEARNABILITY_SECONDS)}
 
 
 def rl_stages(run: GeneralRun) -> dict:
     """Da Capo on AD-Memo and on no memory."""
     out, p = run.out, run.p
-    return {f"rl_{mode}_dacapo": ([f"sft_{mode}"], lambda mode=mode: train_rl(run.mk_rl(
+    return {f"rl_{mode}_dacapo": Stage([f"sft_{mode}"], lambda mode=mode: train_rl(run.mk_rl(
         init=out / f"sft_{mode}" / "model", data=out / "data", out=out / f"rl_{mode}_dacapo", memory_mode=mode,
-        variant="dacapo", seed=run.seed, window=p.window, skip_invalid=run.skip_invalid, **p.rl)))
+        variant="dacapo", seed=run.seed, window=p.window, skip_invalid=run.skip_invalid, **p.rl)), estimates.rl(mode))
         for mode in ("ours", "none")}
 
 
 def eval_stages(run: GeneralRun) -> dict:
     """The eval of every row."""
     out, p = run.out, run.p
-    return {f"eval_{row.tag}": ([row.run], lambda row=row: evaluate(EvalConfig(
+    return {f"eval_{row.tag}": Stage([row.run], lambda row=row: evaluate(EvalConfig(
         model=out / row.run / "model", data=out / "data", out=out / "eval" / row.tag, memory_mode=row.memory_mode,
         reference_kind=row.reference_kind, horizon=p.window, question=row.question, seed=run.seed, name=row.tag,
-        skip_invalid=run.skip_invalid, **p.eval))) for row in GENERAL_ROWS}
+        skip_invalid=run.skip_invalid, **p.eval)), estimates.evaluation(row.mode, "sft" if row.variant == "sft" else "rl"))
+        for row in GENERAL_ROWS}
 
 
 def portability_stage(run: GeneralRun) -> dict:
@@ -145,14 +149,16 @@ def portability_stage(run: GeneralRun) -> dict:
         return {}
     from admemo.portability.experiment import PortabilityConfig
     answerer = {"text_model": out / "text" / "model"} if p.pretrain is not None else {"init": out / "sft_none" / "model"}
-    return {"portability": (["sft_none", "sft_ours", "sft_ours_unmerged"], lambda: PortabilityConfig(
+    return {"portability": Stage(["sft_none", "sft_ours", "sft_ours_unmerged"], lambda: PortabilityConfig(
         data=out / "data", out=out / "portability", window=p.window, memory_model=out / "sft_ours" / "model",
         unmerged_model=out / "sft_ours_unmerged" / "model", seed=run.seed,
-        **{"question": "hard", **answerer, **p.portability}).run())}
+        **{"question": "hard", **answerer, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
 
 
 def check_stage(run: GeneralRun) -> dict:
-    return {"check_perception": (perception_model(run)[1], lambda: check_perception(run))} if run.p.checks else {}
+    if not run.p.checks:
+        return {}
+    return {"check_perception": Stage(perception_model(run)[1], lambda: check_perception(run), estimates.OTHER_SECONDS)}
 
 
 STAGE_BUILDERS = (sft_stages, learnability_stage, rl_stages, eval_stages, portability_stage, check_stage)

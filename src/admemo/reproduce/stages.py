@@ -1,6 +1,7 @@
 """The reproductions' stage runner: a graph of named stages, a ``.done`` marker per finished stage, worker processes.
 
-A reproduction is a dict ``{name: (deps, fn)}``: ``fn()`` runs the stage, ``deps`` are the names of the stages it needs.
+A reproduction is a dict ``{name: Stage(deps, fn, seconds)}``: ``fn()`` runs the stage, ``deps`` are the names of the
+stages it needs, ``seconds`` its estimated time (a plain ``(deps, fn)`` pair is a stage of :data:`DEFAULT_SECONDS`).
 :func:`run_stage` runs one stage unless ``OUT/stages/<name>.done`` exists (JSON ``{"seconds": ...}``, written
 atomically after ``fn`` returns), so a killed run started again skips what it finished. :func:`run_stages` runs a graph:
 
@@ -13,9 +14,9 @@ atomically after ``fn`` returns), so a killed run started again skips what it fi
 
 Priority (list scheduling by critical path, "HLFET"): a stage's *level* is its estimated seconds plus the largest
 level among the stages that need it, and a free worker takes the ready stage of highest level (ties: the order of
-the dict), so the longest chain starts first and the short evals fill the gaps. The estimates (:func:`estimated_seconds`,
-from the stage times of a fresh-clone standard run) only order the work: which worker runs a stage, and when, does not
-change its result (each stage seeds itself and runs on one thread).
+the dict), so the longest chain starts first and the short evals fill the gaps. The estimates (each stage's own, set
+where the reproduction builds it: :mod:`admemo.reproduce.estimates`) only order the work: which worker runs a stage,
+and when, does not change its result (each stage seeds itself and runs on one thread).
 
 A failing stage writes ``OUT/stages/FAILED`` (JSON: stage, one-line error, whether it is bad input — an
 :class:`~admemo.errors.AdmemoError`); the other workers finish the stage they run (its work is kept) and take no
@@ -37,26 +38,35 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Callable, NamedTuple
 
 import torch
 
 from admemo.errors import AdmemoError
 
-Stages = dict  # {name: (list of dependency names, zero-argument callable)}
-
-# Stage seconds of a fresh-clone standard all-way run (one thread each;
-# docs/experiments/2026-12-21-standard-reproduction.md), by longest matching name prefix: the scheduler's estimates,
-# used for its order only.
-_SECONDS = (("sft_ours", 917.0), ("sft_ours_c1_0", 470.0), ("sft_cot", 602.0), ("sft_none", 311.0),
-            ("sft_none_steps", 620.0), ("sft_", 600.0), ("learnability", 350.0),
-            ("rl_none", 136.0), ("rl_", 400.0), ("eval_horizon_", 30.0), ("eval_rl_none", 40.0),
-            ("eval_sft_none", 37.0), ("eval_", 110.0), ("portability", 86.0), ("closed_loop", 75.0))
+DEFAULT_SECONDS = 100.0
+"""Estimated seconds of a stage that names none."""
 
 
-def estimated_seconds(name: str) -> float:
-    """Rough seconds of stage ``name`` (the longest prefix in the table of measured stage times; 100 s otherwise)."""
-    best = max((p for p, _ in _SECONDS if name.startswith(p)), key=len, default=None)
-    return dict(_SECONDS)[best] if best is not None else 100.0
+class Stage(NamedTuple):
+    """One stage of a graph: the stages it needs, what it runs, its estimated seconds (the scheduler's order only)."""
+
+    deps: list[str]
+    fn: Callable[[], object]
+    seconds: float = DEFAULT_SECONDS
+
+
+Stages = dict  # {name: Stage, or a (deps, fn) pair}
+
+
+def estimated_seconds(stage) -> float:
+    """A stage's estimated seconds (:data:`DEFAULT_SECONDS` for a plain ``(deps, fn)`` pair)."""
+    return float(stage[2]) if len(stage) > 2 else DEFAULT_SECONDS
+
+
+def seconds_of(stages: Stages):
+    """name -> estimated seconds of the stages of ``stages``."""
+    return lambda name: estimated_seconds(stages[name])
 
 
 HEARTBEAT_S = 120.0
@@ -80,7 +90,7 @@ def progress_line(out: Path, order: list[str], name: str, what: str, started: fl
     """``"7/41 start sft_ours; 12.3 min elapsed, about 38 min left"``: stages done of ``order``, the wall time since
     ``started`` (``time.time()``), and the estimated seconds of the stages not done yet divided by ``workers`` and
     scaled by this run's measured / estimated ratio so far (:func:`_speed`)."""
-    seconds = seconds or estimated_seconds
+    seconds = seconds or (lambda n: DEFAULT_SECONDS)
     left = [n for n in order if not done(out, n)]
     k = len(order) - len(left) + (1 if what == "start" else 0)
     rest = sum(seconds(n) for n in left) / max(1, workers) * _speed(out, order, seconds)
@@ -104,13 +114,13 @@ def _speed(out: Path, order: list[str], seconds) -> float:
 
 def run_stage(out: Path, name: str, fn, times: dict, progress=None) -> None:
     """Run ``fn`` unless stage ``name`` is done; record its seconds in ``times`` (the marker's if it was done).
-    ``progress``: ``(order, started, workers)`` for the start / end lines (none: one end line)."""
+    ``progress``: ``(order, started, workers, seconds)`` for the start / end lines (none: one end line)."""
     marker = out / "stages" / f"{name}.done"
     if marker.exists():
         times[name] = json.loads(marker.read_text())["seconds"]
         return
     if progress is not None:
-        _say(progress_line(out, progress[0], name, "start", progress[1], progress[2]))
+        _say(progress_line(out, progress[0], name, "start", *progress[1:]))
     t = time.perf_counter()
     fn()
     marker.parent.mkdir(parents=True, exist_ok=True)
@@ -121,25 +131,27 @@ def run_stage(out: Path, name: str, fn, times: dict, progress=None) -> None:
     if progress is None:
         _say(f"{name}: {times[name]:.1f} s")
     else:
-        _say(progress_line(out, progress[0], name, f"done in {times[name]:.0f} s:", progress[1], progress[2]))
+        _say(progress_line(out, progress[0], name, f"done in {times[name]:.0f} s:", *progress[1:]))
 
 
 def _needed_by(stages: Stages) -> dict[str, list[str]]:
     """Stage name -> the stages that list it as a dependency."""
     needed_by: dict[str, list[str]] = {n: [] for n in stages}
-    for n, (deps, _) in stages.items():
-        for d in deps:
+    for n, stage in stages.items():
+        for d in stage[0]:
             needed_by.setdefault(d, []).append(n)
     return needed_by
 
 
-def priority_order(stages: Stages, seconds=estimated_seconds) -> list[str]:
-    """Stage names by decreasing level (``seconds(name)`` plus the largest level of the stages that need it); ties
+def priority_order(stages: Stages, seconds=None) -> list[str]:
+    """Stage names by decreasing level (``seconds(name)``, by default the stage's own estimate, plus the largest level
+    of the stages that need it); ties
     keep the dict's order. Raises ValueError on a dependency that is not a stage, or on a cycle."""
-    for n, (deps, _) in stages.items():
-        for d in deps:
+    for n, stage in stages.items():
+        for d in stage[0]:
             if d not in stages:
                 raise ValueError(f"stage {n!r} needs {d!r}, which is not a stage of this run")
+    seconds = seconds or seconds_of(stages)
     needed_by = _needed_by(stages)
     level: dict[str, float] = {}
     visiting: set[str] = set()
@@ -187,7 +199,8 @@ def _claim(out: Path, name: str) -> bool:
     return True
 
 
-def _work(out: Path, order: list[str], stages: Stages, threads: int, started: float, workers: int) -> None:
+def _work(out: Path, order: list[str], stages: Stages, threads: int, started: float, workers: int,
+          seconds=None) -> None:
     """One worker: claim and run ready stages in ``order`` until none is left to claim."""
     from admemo.errors import AdmemoError
     torch.set_num_threads(threads)
@@ -203,7 +216,7 @@ def _work(out: Path, order: list[str], stages: Stages, threads: int, started: fl
             time.sleep(0.5)
             continue
         try:
-            run_stage(out, name, stages[name][1], {}, (order, started, workers))
+            run_stage(out, name, stages[name][1], {}, (order, started, workers, seconds or seconds_of(stages)))
         except BaseException as e:
             msg = " ".join(str(e).split()) or type(e).__name__
             (st / "FAILED").write_text(json.dumps(
@@ -212,21 +225,22 @@ def _work(out: Path, order: list[str], stages: Stages, threads: int, started: fl
             raise
 
 
-def _worker_process(out: Path, order: list[str], stages: Stages, threads: int, started: float, workers: int) -> None:
+def _worker_process(out: Path, order: list[str], stages: Stages, threads: int, started: float, workers: int,
+                    seconds=None) -> None:
     """A worker in its own process: bad input (AdmemoError) and another worker's failure end it without a
     traceback (the parent reports them from stages/FAILED); a bug keeps its traceback. Progress bars are off
     (parallel stages would draw over each other); the start / end lines say where the run is."""
     from admemo.errors import AdmemoError
     os.environ["TQDM_DISABLE"] = "1"
     try:
-        _work(out, order, stages, threads, started, workers)
+        _work(out, order, stages, threads, started, workers, seconds)
     except _OtherWorkerFailed:
         sys.exit(3)
     except AdmemoError:
         sys.exit(2)
 
 
-def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_seconds, ray: str | None = None) -> list[str]:
+def run_stages(out: Path, stages: Stages, workers: int, seconds=None, ray: str | None = None) -> list[str]:
     """Run every stage of ``stages`` not yet done (module docstring); returns the priority order. A failed stage
     raises :func:`failure` after the other workers have finished their current stage. ``ray``: a Ray cluster
     address; every stage is then a Ray task started when its prerequisites are done, instead of local workers
@@ -236,6 +250,7 @@ def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_second
     (st / "FAILED").unlink(missing_ok=True)
     for c in st.glob("*.claim"):  # left by a killed run
         c.unlink()
+    seconds = seconds or seconds_of(stages)
     order = priority_order(stages, seconds)
     started = time.time()
     todo = [n for n in order if not done(out, n)]
@@ -246,7 +261,7 @@ def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_second
         run_stages_ray(out, stages, order, ray)
     elif workers > 1:
         ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=_worker_process, args=(out, order, stages, 1, started, workers))
+        procs = [ctx.Process(target=_worker_process, args=(out, order, stages, 1, started, workers, seconds))
                  for _ in range(workers)]
         for pr in procs:
             pr.start()
@@ -257,7 +272,7 @@ def run_stages(out: Path, stages: Stages, workers: int, seconds=estimated_second
         if missing:  # a worker that died without a word (killed)
             raise RuntimeError(f"reproduce: stages {missing} did not finish; rerun to resume")
     else:  # a failing stage raises its own exception here (after writing stages/FAILED)
-        _work(out, order, stages, torch.get_num_threads(), started, 1)
+        _work(out, order, stages, torch.get_num_threads(), started, 1, seconds)
     for c in st.glob("*.claim"):
         c.unlink()
     return order
@@ -321,7 +336,7 @@ def run_stages_ray(out: Path, stages: dict, order: list[str], address: str | Non
     task = ray.remote(num_cpus=1)(_run_stage_task)
     refs: dict = {}
     for name in order:
-        deps, fn = stages[name]
+        deps, fn = stages[name][:2]
         missing = [d for d in deps if d not in refs]
         if missing:
             raise ValueError(f"stage {name!r} comes before the stages it needs ({missing}) in the order")
