@@ -3,6 +3,7 @@
 Modules (each imports only those listed before it):
 
 - :mod:`~admemo.reproduce.stages`: the stage runner (a graph of named stages, ``.done`` markers, worker processes);
+- :mod:`~admemo.reproduce.estimates`: each kind of stage's estimated seconds (the runner's order only);
 - :mod:`~admemo.reproduce.overrides`: typed override objects of the stage configs (``SFT(...)``, ``RL(...)``, ...);
 - :mod:`~admemo.reproduce.presets`: the presets of both worlds (quick, standard, seeds, full);
 - :mod:`~admemo.reproduce.rows`: the tables' rows, each defined once with its run and eval tag;
