@@ -26,7 +26,7 @@ from admemo.reproduce.presets import Preset
 from admemo.reproduce.rows import ABLATION_ROWS, MATCHED_ROWS, RL_ROWS, SFT_ROWS, Row
 from admemo.reproduce import estimates
 from admemo.reproduce.stages import Stage, run_stage, run_stages
-from admemo.training.common import write_json
+from admemo.atomic import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
 

@@ -9,6 +9,7 @@ compute-matched rows, the rows over seeds, the lambda_VQA ablation, memory fidel
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,8 @@ from admemo.metrics.table import markdown_table
 from admemo.reproduce.allway import AllwayRun, lam_tag, sweep_modes
 from admemo.reproduce.rows import (ABLATION_ROWS, MATCHED_ROWS, MATCHED_TABLE, MEMORY_ROWS, QUALITATIVE_ROWS, ROW_TAGS,
                                    SFT_ROWS, TABLE1_KEYS, TABLE2_ROWS)
-from admemo.training.common import environment, write_json
+from admemo.atomic import num, write_json
+from admemo.training.common import environment
 
 CLAIMS_NOTE = ("Each line: row a − row b on the same clips; the 95% CI and the Holm-corrected CI (at the level "
                "Holm tested the line) are percentile intervals of the paired bootstrap over clips, or, where a row has "
@@ -108,13 +110,19 @@ def unit_sums(out: Path, units: dict[str, list[list[str]]]) -> dict[str, list[li
     return {n: [[get(t) for t in outer] for outer in u] for n, u in units.items()}
 
 
+def pct(v, spec: str = ".1f") -> str:
+    """``100 * v`` formatted with ``spec``; "N/A" for a value a report stores as null (NaN / inf / no value)."""
+    x = num(v)
+    return f"{100 * x:{spec}}" if math.isfinite(x) else "N/A"
+
+
 def learnability_section(run: AllwayRun) -> str:
     if run.p.learnability is None:
         return ""
     lr = json.loads((run.out / "learnability" / "learnability.json").read_text())
     return (f"## VQA learnability check (reference memory vs no memory, same budget, {lr['train_clips']} "
             f"training clips, {lr['eval_clips']} test questions)\n\n**{lr['verdict']}**; rule-based reader on the "
-            f"same reference memory: {100 * lr['reader_acc_reference']:.1f}%.\n\n")
+            f"same reference memory: {pct(lr['reader_acc_reference'])}%.\n\n")
 
 
 def pretrain_line(report: dict) -> str:
@@ -136,11 +144,11 @@ def perception_line(r: dict) -> str:
     g = r["frames_gain"]
     verdict = ("the model reads its frames" if g["significant"] and g["diff"] > 0 else
                "**the frames make no significant difference: the model does not see** (memory claims below cannot hold)")
-    ci = r.get("ci95", {}).get("state_acc", [float("nan")] * 2)
+    ci = r.get("ci95", {}).get("state_acc", [None] * 2)
     return (f"Perception prompts on {r['clips']} test clips ({r['keyframes']} keyframes), greedy: state accuracy "
-            f"{100 * r['state_acc']:.1f}% [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] with the frames, "
-            f"{100 * r['state_acc_blank']:.1f}% with blank frames; difference {100 * g['diff']:+.1f} pp "
-            f"[{100 * g['ci95'][0]:+.1f}, {100 * g['ci95'][1]:+.1f}] (paired bootstrap over clips): {verdict}.")
+            f"{pct(r['state_acc'])}% [{pct(ci[0])}, {pct(ci[1])}] with the frames, "
+            f"{pct(r['state_acc_blank'])}% with blank frames; difference {pct(g['diff'], '+.1f')} pp "
+            f"[{pct(g['ci95'][0], '+.1f')}, {pct(g['ci95'][1], '+.1f')}] (paired bootstrap over clips): {verdict}.")
 
 
 def perception_section(run: AllwayRun) -> str:

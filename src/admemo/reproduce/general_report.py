@@ -20,7 +20,7 @@ from admemo.metrics.predictions import clip_metric_sums, load_predictions
 from admemo.metrics.table import RATE_KEYS, markdown_table
 from admemo.reproduce.general import GeneralRun
 from admemo.reproduce.rows import GENERAL_ROWS, TABLE3_ROWS, tags
-from admemo.training.common import write_json
+from admemo.atomic import num, write_json
 
 TAGS = tags(GENERAL_ROWS)
 """Row name -> eval tag."""
@@ -223,9 +223,12 @@ def _portability_md(out: Path) -> str:
 
 
 def _fmt_rate(v, ci) -> str:
-    if v is None or not np.isfinite(v):
+    """A rate with its CI; "N/A" where the report stores null (NaN / no value), the CI left out where it does."""
+    v = num(v)
+    if not np.isfinite(v):
         return "N/A"
-    return f"{100 * v:.2f}%" + (f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci and all(np.isfinite(ci)) else "")
+    finite = ci is not None and len(ci) == 2 and all(np.isfinite([num(c) for c in ci]))
+    return f"{100 * v:.2f}%" + (f" [{100 * num(ci[0]):.1f}, {100 * num(ci[1]):.1f}]" if finite else "")
 
 
 def _chance(out: Path, tag: str) -> float:

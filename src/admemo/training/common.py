@@ -14,9 +14,8 @@ import torch
 from admemo.checkpoints import (CHECKPOINT_MARKER, _promote, _remove_dir, checkpoint_step,  # noqa: F401
                                 find_checkpoint, load_trainer_state, rng_state, save_trainer_state, seed_everything,
                                 set_rng_state)
-# the library's one JSON writer (strict JSON, atomic): the checkpoint marker; also imported from here by callers
-# not yet moved to admemo.atomic
-from admemo.atomic import write_json  # noqa: F401
+# the library's one JSON writer (strict JSON, atomic), for the checkpoint marker
+from admemo.atomic import write_json
 
 ENV_PACKAGES = ("admemo", "torch", "transformers", "tokenizers", "numpy", "safetensors", "pyarrow", "pillow")
 
