@@ -1,5 +1,7 @@
 """Each row's run directory and eval tag follow from what it trains and how it is evaluated."""
 
+import pytest
+
 from admemo.eval.claims import C1_0_ROW, STEPS_RL_ROW, STEPS_ROW
 from admemo.reproduce.rows import (ABLATION_ROWS, ALLWAY_ROWS, GENERAL_ROWS, RL_ROWS, ROW_TAGS, SFT_ROWS, TABLE3_ROWS,
                                    Row, by_name, tags)
@@ -38,3 +40,14 @@ def test_general_rows():
     assert {r.question for r in TABLE3_ROWS} == {"hard"}
     assert [r.run for r in GENERAL_ROWS if r.variant == "sft"][-3:] == ["sft_ours_hard", "sft_ours_hard",
                                                                        "sft_ours_nograph"]
+
+
+def test_row_mode_is_typed():
+    from admemo.agent.memory import MemoryMode
+    r = Row("x", "ours", reference="memory")
+    assert r.mode is MemoryMode.ours and r.memory_mode is MemoryMode.reference
+    assert r.run == "sft_ours" and r.tag == "sft_ours_reference"
+    with pytest.raises(ValueError, match="trained with memory mode"):
+        Row("y", "reference")
+    with pytest.raises(ValueError):
+        Row("z", "mine")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from admemo.agent.memory import TRAINED_MODES, MemoryMode
 from admemo.eval.claims import C1_0_ROW, DACAPO_ROW, STEPS_RL_ROW, STEPS_ROW
 
 
@@ -21,8 +22,8 @@ class Row:
     """One table row (module docstring)."""
 
     name: str
-    mode: str
-    """Memory mode the model was trained with (none / cot / ours)."""
+    mode: MemoryMode
+    """Memory mode the model was trained with (none / cot / ours; a plain string is converted)."""
     variant: str = "sft"
     """``"sft"``: the SFT model; else the RL variant trained from it (dacapo, capo, capo_const, grpo_traj)."""
     reference: str | None = None
@@ -34,6 +35,12 @@ class Row:
     eval_tag: str | None = None
     """Eval directory when it is not derived from the rest (the compute-matched SFT rows: their run's name)."""
 
+    def __post_init__(self):
+        mode = MemoryMode(self.mode)
+        if mode not in TRAINED_MODES:
+            raise ValueError(f"row {self.name!r}: a model is trained with memory mode none / cot / ours, not {mode}")
+        object.__setattr__(self, "mode", mode)
+
     @property
     def run(self) -> str:
         """The training run's directory under OUT."""
@@ -41,9 +48,9 @@ class Row:
         return f"sft_{self.mode}{data}" if self.variant == "sft" else f"rl_{self.mode}{data}_{self.variant}"
 
     @property
-    def memory_mode(self) -> str:
+    def memory_mode(self) -> MemoryMode:
         """``EvalConfig.memory_mode`` of the row's eval."""
-        return "reference" if self.reference else self.mode
+        return MemoryMode.reference if self.reference else self.mode
 
     @property
     def reference_kind(self) -> str:
