@@ -86,20 +86,19 @@ def test_questions_and_their_answers(curated):
                                              "ego's path")
     assert clip.mcq.correct == tuple(o["correct"]) and clip.mcq.question == o["question"]
     pa = q["past_anchor"]
-    assert pa["question"] == "What links the scene 9.6 seconds ago with the situation 1.2 seconds ago?"
-    assert pa["options"] == ["traffic light is red; later, traffic light is yellow",
-                             "traffic light is green; later, traffic light is red",
-                             "traffic light is yellow; later, traffic light is green",
-                             "traffic light is green; later, traffic light is green",
-                             "traffic light is red; later, traffic light is green",
-                             "traffic light is red; later, traffic light is red"]
-    assert pa["correct"] == [4]
-    # the red light is stated at -10.4 s (the first entry) and holds until the green at -4.4 s
-    assert pa["rationale"] == ("[-10.4s] traffic light is red; [-4.4s] traffic light is green. "
-                               "Thus, the answer is E.")
+    # the light alone (three colours) fits no grid of distractors, so the pedestrian is asked about
+    assert pa["question"] == "What links the scene 8.0 seconds ago with the situation 3.2 seconds ago?"
+    ped = "pedestrian on the right "
+    assert sorted(pa["options"]) == sorted(f"{ped}{p}; later, {ped}{r}" for p in ("crosses from the right",
+                                                                                    "stands in the ego's path")
+                                           for r in ("has cleared the ego's path", "enters the road",
+                                                     "waits at the roadside"))
+    assert pa["options"][pa["correct"][0]] == f"{ped}crosses from the right; later, {ped}has cleared the ego's path"
+    assert pa["rationale"] == (f"[-8.0s] {ped}crosses from the right; [-3.2s] {ped}has cleared the ego's path. "
+                               f"Thus, the answer is {'ABCDEF'[pa['correct'][0]]}.")
     mh = q["multi_hop"]
     assert [mh["options"][i] for i in mh["correct"]] == [
-        "ego keeps its speed while traffic light is red, then ego is stopped while traffic light is green"]
+        "ego is stopped while traffic light is red, then ego speeds up while traffic light is green"]
     assert len(set(mh["options"])) == 6
     assert mh["rationale"].endswith(f"Thus, the answer is {'ABCDEF'[mh['correct'][0]]}.")
     hard = select_question(clip, "hard")

@@ -19,3 +19,15 @@ def test_options_only_reader_picks_the_centre_of_near_misses():
     assert options_only_accuracy([q, MCQ(q.question, q.options, (0,))]) == 0.5
     assert np.isnan(options_only_accuracy([]))
 
+
+
+def test_option_prior_learns_which_words_answer():
+    """Fitted on questions whose answer always says "brakes", it answers the option that does; unfitted, the first."""
+    from admemo.eval.general.reading import OptionPrior
+    opts = ("car ahead cuts in", "car ahead brakes", "car ahead is parked")
+    fit = [MCQ("q", opts, (1,)), MCQ("q", tuple(reversed(opts)), (1,))]
+    prior = OptionPrior(fit)
+    assert prior.option(("car ahead is parked", "car ahead brakes", "car ahead cuts in")) == 1
+    assert prior.accuracy([MCQ("q", ("car ahead brakes", "car ahead cuts in"), (0,))]) == 1.0
+    assert OptionPrior().option(opts) == 0 and prior.option(()) == -1
+    assert np.isnan(prior.accuracy([]))

@@ -3,9 +3,8 @@
 Kinds (``schemas.QUESTION_KINDS``; type in ``schemas.QUESTION_TYPE``):
 
 - ``object`` (easy, training): "What does the <name> do during the clip?"; options ``<name> <P>, then <Q>``
-  for an object whose stated fact changes (correct: a change the memory shows; near misses: the reverse
-  order, another predicate of its class first or second), ``<name> <P>`` for one whose fact never does
-  (near misses: other predicates of its class);
+  for an object whose stated fact changes (correct: a change the memory shows), ``<name> <P>`` for one whose
+  fact never does (distractors: other predicates of its class);
 - ``past_anchor`` (hard, testing): "What links the scene 5.6 seconds ago with the situation 2.0 seconds
   ago?"; options ``<X> <P>; later, <Y> <Q>``; the anchored fact no longer holds at the last entry (the
   final-frame-only counterfactual) and the later one did not hold at the anchor;
@@ -13,11 +12,22 @@ Kinds (``schemas.QUESTION_KINDS``; type in ``schemas.QUESTION_TYPE``):
   options ``ego <P1> while <X> <Q1>, then ego <P2> while <X> <Q2>`` (an ego response change plus an
   actor's state at two times, no timestamps).
 
-Six options, exactly one correct (App. E: "exactly six mutually exclusive options A-F"). Distractors are near
-misses (another predicate of the same class, the other side, swapped order, another actor) kept only when
-they are false of the memory and, given the clip's tracks (``write(..., scene=)``; :class:`SceneOracle`),
-false of the scene: "during the clip" means at some entry's keyframe, a name means the object memory gives
-it. A kind the memory cannot support raises :class:`NoQuestion` with a reason of :data:`SKIP_REASONS`.
+Six options, exactly one correct (App. E: "exactly six mutually exclusive options A-F"). The options of a two-part
+question (a sequence, two facts, the ego's and an actor's sequences) are a **2 x 3 grid** over its two parts
+(:func:`_grid`): ``{P, P'} x {Q, Q', Q''}``, the correct option one cell, so every part value is shared by the same
+number of options (3 for the axis of 2 values, 2 for the axis of 3) and no option is the centre of the six. Why:
+distractors built as near misses of the correct option (one part changed) made it the option most like the
+others, and a rule that reads no memory (:func:`admemo.eval.general.reading.options_only_option`) answered 92% of
+generated and 96% of curated hard questions (docs/experiments/2026-12-22-general-capabilities.md, E3d; with the
+grid: E4). Alternative predicates the memory states of the same name at other times come first; a sequence's
+alternatives keep its shape (a change stays a change) and, on the axis of 3, share no predicate with each other.
+Every distractor is kept only when it is false of the memory and, given the clip's tracks (``write(..., scene=)``;
+:class:`SceneOracle`), false of the scene: "during the clip" means at some entry's keyframe, a name means the object
+memory gives it. A question with no grid of false distractors raises ``NoQuestion("few_distractors")``. What the
+grid does not remove: the alternatives are other predicates of the class, some implausible for the name (``car ahead
+cuts in``), so a prior over option texts fitted on many questions (:class:`admemo.eval.general.reading.OptionPrior`)
+still finds the answer well above chance (E4).
+A kind the memory cannot support raises :class:`NoQuestion` with a reason of :data:`SKIP_REASONS`.
 :func:`option_holds` is the one definition of the right answer from the memory (:func:`verify` applies it to
 every option; :func:`parse_option` / :func:`claim_holds` are shared with the scene check). Ages are the
 stamps the VQA prompt puts on the entries (the newest is 0.4 s; :func:`admemo.curation.memory.entry_age_s`).
@@ -73,7 +83,8 @@ class NoQuestion(Exception):
 SKIP_REASONS = ("no_change", "no_ego_change", "few_distractors")
 """Why a kind has no question: ``no_change`` (no fact that changes between two entries, past_anchor),
 ``no_ego_change`` (the ego's motion never changes while an actor is stated at both times, multi_hop),
-``few_distractors`` (fewer than five near misses false of the memory and of the scene)."""
+``few_distractors`` (no 2 x 3 grid of options, or for a one-fact object five options, false of the memory and of the
+scene)."""
 
 
 def parse_option(kind: str, question: str, option: str, names, ages_s):
@@ -184,65 +195,6 @@ def _finish(kind, question, correct: list[str], distractors: list[str], why: str
     return s.QuestionDraft(kind, question, options, right, f"{why} Thus, the answer is {MCQ.letter(right[0])}.")
 
 
-def _pick(pools: list[list[str]], n: int, rng, exclude: set[str]) -> list[str] | None:
-    """n distinct options, round-robin over shuffled pools of near misses; None when too few."""
-    pools = [[p[i] for i in rng.permutation(len(p))] for p in pools]
-    out: list[str] = []
-    while len(out) < n and any(pools):
-        for p in pools:
-            while p:
-                o = p.pop(0)
-                if o not in exclude and o not in out:
-                    out.append(o)
-                    break
-            if len(out) == n:
-                break
-    return out if len(out) == n else None
-
-
-def object_question(memory, ages_s, rng, false_in_scene=None) -> s.QuestionDraft:
-    """Easy question about the object stated most often (ties: first seen; the ego when no object fits).
-
-    An object whose stated fact changes gets sequence options ``<name> <P>, then <Q>`` (correct: a change the
-    memory shows, P at one entry and Q at a later one; near misses: the reverse order, another first or second
-    predicate of its class); one whose fact never changes gets ``<name> <P>`` (correct: the fact; near misses:
-    other predicates of its class). Distractors are false of the memory and (``false_in_scene(option) ->
-    bool``, when given) of the scene; the correct option is true of both."""
-    names = _names(memory)
-    states = read_states([e.text for e in memory], names)
-    seen = [n for e in memory for n in (st.name for st in e.statements)]
-    objs = sorted({n for n in seen if n != EGO}, key=lambda n: (-seen.count(n), seen.index(n)))
-    false = _false_check("object", OBJECT_Q, memory, ages_s, false_in_scene)
-    true = lambda o: false_in_scene is None or not false_in_scene(o)  # noqa: E731
-    for name in objs + [EGO]:
-        seq = [x[name] for x in states if name in x]
-        seq = [p for k, p in enumerate(seq) if k == 0 or p != seq[k - 1]]  # its stated facts, changes only
-        alts = PREDICATES[class_of(name)]
-        if len(seq) >= 2:
-            changes = list(dict.fromkeys(zip(seq[:-1], seq[1:])))
-            opt = lambda p, q: f"{name} {p}{THEN}{q}"  # noqa: E731
-            for k in rng.permutation(len(changes)):
-                p, q = changes[int(k)]
-                if not true(opt(p, q)):
-                    continue
-                pools = [[opt(q, p)], [opt(p, r) for r in alts if r not in (p, q)],
-                         [opt(r, q) for r in alts if r not in (p, q)]]
-                wrong = _pick([[o for o in pool if false(o)] for pool in pools], s.N_OPTIONS - 1, rng, {opt(p, q)})
-                if wrong is not None:
-                    i = next(i for i, x in enumerate(states) if x.get(name) == p)
-                    j = next(j for j in range(i + 1, len(states)) if states[j].get(name) == q)
-                    why = f"{_cite(memory, names, i, name, p, ages_s)}; {_cite(memory, names, j, name, q, ages_s)}."
-                    return _finish("object", OBJECT_Q.format(name=name), [opt(p, q)], wrong, why, rng)
-        elif seq and true(f"{name} {seq[0]}"):
-            others = [f"{name} {r}" for r in alts if r != seq[0] and false(f"{name} {r}")]
-            if len(others) >= s.N_OPTIONS - 1:
-                first = next(i for i, x in enumerate(states) if x.get(name) == seq[0])
-                why = f"{_cite(memory, names, first, name, seq[0], ages_s)}."
-                return _finish("object", OBJECT_Q.format(name=name), [f"{name} {seq[0]}"],
-                               _pick([others], s.N_OPTIONS - 1, rng, set()), why, rng)
-    raise NoQuestion("few_distractors", f"no object with a stated fact and {s.N_OPTIONS - 1} false near misses")
-
-
 def _false_check(kind, question, memory, ages_s, false_in_scene):
     """option -> bool: false of the memory and (when ``false_in_scene`` is given) of the scene."""
     def false(option: str) -> bool:
@@ -252,85 +204,208 @@ def _false_check(kind, question, memory, ages_s, false_in_scene):
     return false
 
 
-def _alts(name: str, pred: str) -> list[str]:
-    return [p for p in PREDICATES[class_of(name)] if p != pred]
+def _alts(name: str, pred: str, rng, seen=()) -> list[str]:
+    """The other predicates of ``name``'s class in random order, those in ``seen`` (what the memory states of the
+    name at some entry) first: a distractor is then a fact of the clip at another time where one exists, and its
+    words are as frequent in the data as the correct option's."""
+    rest = [p for p in PREDICATES[class_of(name)] if p != pred]
+    first = [p for p in dict.fromkeys(seen) if p in rest]
+    other = [p for p in rest if p not in first]
+    return [first[i] for i in rng.permutation(len(first))] + [other[i] for i in rng.permutation(len(other))]
 
 
-def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
+def _seen(states, name: str) -> list[str]:
+    """What the memory states of ``name``, in order of first statement."""
+    return list(dict.fromkeys(x[name] for x in states if name in x))
+
+
+def _grid(row, col, rows, cols, cell, ok, apart=lambda u, v: u != v, max_alts: int = 24) -> list[str] | None:
+    """Five distractors completing a 2 x 3 grid ``{row, r'} x {col, c', c''}`` of options ``cell(r, c)``, or None.
+
+    ``row`` / ``col`` are the correct option's two components, ``rows`` / ``cols`` candidate alternatives in order of
+    preference, ``ok(r, c)`` whether cell (r, c) may be a distractor (false of the memory and the scene, well
+    formed), ``apart(c', c'')`` whether two column alternatives may stand together; at most ``max_alts`` alternatives per axis
+    are tried (``ok`` reads the memory). In the grid each row value is
+    shared by 3 options and each column value by 2, the correct option's as any other's, so the option set has no
+    centre that gives the answer away (docs/experiments/2026-12-22-general-capabilities.md, E3d: near-miss
+    distractors of one option let a rule that reads no memory answer 92-96% of hard questions)."""
+    seen: dict = {}
+    ok = lambda r, c, f=ok: seen[(r, c)] if (r, c) in seen else seen.setdefault((r, c), f(r, c))  # noqa: E731
+    rows, cols = rows[:max_alts], cols[:max_alts]
+    c_ok = [c for c in cols if ok(row, c)]
+    for r in (r for r in rows if ok(r, col)):
+        both = [c for c in c_ok if ok(r, c)]
+        pair = next(((u, v) for k, u in enumerate(both) for v in both[k + 1:] if apart(u, v)), None)
+        if pair is not None:
+            out = [cell(row, pair[0]), cell(row, pair[1]), cell(r, col), cell(r, pair[0]), cell(r, pair[1])]
+            if len(set(out) | {cell(row, col)}) == s.N_OPTIONS:
+                return out
+    return None
+
+
+def _grid_either(a, b, two_a, three_a, two_b, three_b, cell, ok, apart=lambda u, v: u != v) -> list[str] | None:
+    """:func:`_grid` with ``a`` on the axis of 2 values and ``b`` on the axis of 3 (alternatives ``two_a`` / ``three_b``),
+    else the other way round (``two_b`` / ``three_a``); ``cell(a', b')`` and ``ok(a', b')`` take a's component first."""
+    return (_grid(a, b, two_a, three_b, cell, ok, apart)
+            or _grid(b, a, two_b, three_a, lambda u, v: cell(v, u), lambda u, v: ok(v, u), apart))
+
+
+def object_question(memory, ages_s, rng, false_in_scene=None) -> s.QuestionDraft:
+    """Easy question about the object stated most often (ties: first seen; the ego when no object fits).
+
+    An object whose stated fact changes gets sequence options ``<name> <P>, then <Q>`` (correct: a change the
+    memory shows, P at one entry and Q at a later one); the six are the grid ``{P, P'} x {Q, Q', Q''}`` (:func:`_grid`;
+    P != Q in every cell). One whose fact never changes gets ``<name> <P>`` (correct: the fact; distractors: other
+    predicates of its class). Distractors are false of the memory and (``false_in_scene(option) -> bool``, when
+    given) of the scene; the correct option is true of both."""
     names = _names(memory)
-    texts = [e.text for e in memory]
-    st = read_states(texts, names)
-    n = len(st)
-    cands = []
+    states = read_states([e.text for e in memory], names)
+    seen = [n for e in memory for n in (st.name for st in e.statements)]
+    objs = sorted({n for n in seen if n != EGO}, key=lambda n: (-seen.count(n), seen.index(n)))
+    false = _false_check("object", OBJECT_Q, memory, ages_s, false_in_scene)
+    true = lambda o: false_in_scene is None or not false_in_scene(o)  # noqa: E731
+    for name in objs + [EGO]:
+        seq = [x[name] for x in states if name in x]
+        seq = [p for k, p in enumerate(seq) if k == 0 or p != seq[k - 1]]  # its stated facts, changes only
+        if len(seq) >= 2:
+            made = _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true)
+            if made is not None:
+                return made
+        elif seq and true(f"{name} {seq[0]}"):
+            others = [f"{name} {r}" for r in _alts(name, seq[0], rng) if false(f"{name} {r}")]
+            if len(others) >= s.N_OPTIONS - 1:
+                first = next(i for i, x in enumerate(states) if x.get(name) == seq[0])
+                why = f"{_cite(memory, names, first, name, seq[0], ages_s)}."
+                return _finish("object", OBJECT_Q.format(name=name), [f"{name} {seq[0]}"],
+                               others[:s.N_OPTIONS - 1], why, rng)
+    raise NoQuestion("few_distractors", f"no object with a stated fact and {s.N_OPTIONS - 1} false options "
+                                        f"(a 2 x 3 grid for a sequence)")
+
+
+def _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true) -> s.QuestionDraft | None:
+    """The sequence question ``<name> <P>, then <Q>`` on one of the object's changes, or None when no change fits a
+    grid of false distractors."""
+    opt = lambda p, q: f"{name} {p}{THEN}{q}"  # noqa: E731
+    ok = lambda p, q: p != q and false(opt(p, q))  # noqa: E731
+    changes = list(dict.fromkeys(zip(seq[:-1], seq[1:])))
+    for k in rng.permutation(len(changes)):
+        p, q = changes[int(k)]
+        if not true(opt(p, q)):
+            continue
+        alt_p, alt_q = _alts(name, p, rng, seq), _alts(name, q, rng, seq)
+        wrong = _grid_either(p, q, alt_p, alt_p, alt_q, alt_q, opt, ok)
+        if wrong is not None:
+            i = next(i for i, x in enumerate(states) if x.get(name) == p)
+            j = next(j for j in range(i + 1, len(states)) if states[j].get(name) == q)
+            why = f"{_cite(memory, names, i, name, p, ages_s)}; {_cite(memory, names, j, name, q, ages_s)}."
+            return _finish("object", OBJECT_Q.format(name=name), [opt(p, q)], wrong, why, rng)
+    return None
+
+
+def _anchor_candidates(st) -> list[tuple]:
+    """(score, a, b, x, p, y, q): x states p at entry a but not at b nor at the last entry, y states q at b (a + 3 or
+    later) but not at a; score 0 is one non-ego actor, each ego part or a second actor adds one."""
+    n, out = len(st), []
     for a in range(n - 1):
         for b in range(a + 3, n):
             for x, p in st[a].items():
                 if st[-1].get(x) == p or st[b].get(x) == p:
                     continue
-                for y, q in st[b].items():
-                    if st[a].get(y) != q:
-                        cands.append(((x == EGO) + (y == EGO) + (x != y), a, b, x, p, y, q))
+                out += [((x == EGO) + (y == EGO) + (x != y), a, b, x, p, y, q)
+                        for y, q in st[b].items() if st[a].get(y) != q]
+    return out
+
+
+def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
+    """Hard question "What links the scene <a> with the situation <b>?" on the anchored fact ``<X> <P>`` (at entry
+    a, no longer at b nor at the last entry) and the later fact ``<Y> <Q>`` (at b, not at a): options
+    ``<X> <P>; later, <Y> <Q>``, the grid ``{X P, X P'} x {Y Q, Y Q', Y Q''}`` (:func:`_grid`; every cell false but
+    the correct one; for one actor, X = Y, no cell states one predicate twice, since the question's change makes
+    such a cell false without memory). Candidates by score (one non-ego actor first), at most ``max_tries``."""
+    names = _names(memory)
+    st = read_states([e.text for e in memory], names)
+    cands = _anchor_candidates(st)
     if not cands:
         raise NoQuestion("no_change", "no fact that holds at one entry, not at the last, and changes later")
-    best = min(c[0] for c in cands)
-    cands = [c for c in cands if c[0] == best]
-    for ci in rng.permutation(len(cands))[:max_tries]:
-        _, a, b, x, p, y, q = cands[int(ci)]
+    order = sorted(range(len(cands)), key=lambda k, r=rng.random(len(cands)): (cands[k][0], r[k]))
+    opt = lambda r, c: f"{r[0]} {r[1]}{LATER}{c[0]} {c[1]}"  # noqa: E731
+    for ci in order[:max_tries]:
+        _, a, b, x, p, y, q = cands[ci]
         question = PAST_Q.format(a=ago(ages_s[a]), b=ago(ages_s[b]))
-        opt = lambda x_, p_, y_, q_: f"{x_} {p_}{LATER}{y_} {q_}"  # noqa: E731
-        right = opt(x, p, y, q)
-        if false_in_scene is not None and false_in_scene(right, question):
+        if false_in_scene is not None and false_in_scene(opt((x, p), (y, q)), question):
             continue
         false = _false_check("past_anchor", question, memory, ages_s,
                              None if false_in_scene is None else lambda o, q_=question: false_in_scene(o, q_))
-        same = [m for m in names if m not in (x, y) and class_of(m) == class_of(x)]
-        pools = [[opt(x, p2, y, q) for p2 in _alts(x, p)], [opt(x, p, y, q2) for q2 in _alts(y, q)],
-                 [opt(y, q, x, p), mirror(right)] + [opt(m, p, y, q) for m in same]]
-        wrong = _pick([[o for o in pool if false(o)] for pool in pools], s.N_OPTIONS - 1, rng, {right})
+        ok = lambda r, c: (r[0] != c[0] or r[1] != c[1]) and false(opt(r, c))  # noqa: E731
+        rows = [(x, p2) for p2 in _alts(x, p, rng, _seen(st, x))]
+        cols = [(y, q2) for q2 in _alts(y, q, rng, _seen(st, y))]
+        wrong = _grid_either((x, p), (y, q), rows, rows, cols, cols, opt, ok)
         if wrong is not None:
             why = f"{_cite(memory, names, a, x, p, ages_s)}; {_cite(memory, names, b, y, q, ages_s)}."
-            return _finish("past_anchor", question, [right], wrong, why, rng)
-    raise NoQuestion("few_distractors", f"none of {min(len(cands), max_tries)} candidate facts has "
-                                        f"{s.N_OPTIONS - 1} false near misses")
+            return _finish("past_anchor", question, [opt((x, p), (y, q))], wrong, why, rng)
+    raise NoQuestion("few_distractors", f"none of {min(len(cands), max_tries)} candidate facts fits a 2 x 3 grid "
+                                        f"of false options")
 
 
-def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
-    names = _names(memory)
-    st = read_states([e.text for e in memory], names)
-    n = len(st)
-    cands = []
+def _sequences(first: str, second: str, alts: list[str], swap: bool) -> list[tuple[str, str]]:
+    """Alternatives to the sequence (first, second) that keep its shape (a change stays a change, a constant a
+    constant) and share no predicate with it, so that no two sequences on an axis of 3 are near misses of each other
+    (:func:`_grid`'s ``apart``: disjoint); on the axis of 2 (``swap``) the swapped order comes first, since
+    {(P1, P2), (P2, P1)} is symmetric too."""
+    rest = [o for o in alts if o not in (first, second)]
+    if first == second:
+        return [(o, o) for o in rest]
+    out = [(u, v) for u in rest for v in rest if u != v]
+    return ([(second, first)] if swap else []) + out
+
+
+def _disjoint(u: tuple, v: tuple) -> bool:
+    return not set(u) & set(v)
+
+
+def _multi_candidates(st) -> list[tuple]:
+    """(q1 == q2, i, j, x, p1, q1, p2, q2): the ego's motion changes from p1 at entry i to p2 at j (i + 2 or later)
+    while actor x is stated at both, and (ego p1, x q1) do not both hold at the last entry."""
+    n, out = len(st), []
     for i in range(n - 1):
         for j in range(i + 2, n):
             p1, p2 = st[i].get(EGO), st[j].get(EGO)
             if p1 is None or p2 is None or p1 == p2:
                 continue
-            for x in sorted(set(st[i]) & set(st[j]) - {EGO}):
-                q1, q2 = st[i][x], st[j][x]
-                if st[-1].get(EGO) == p1 and st[-1].get(x) == q1:
-                    continue
-                cands.append((q1 == q2, i, j, x, p1, q1, p2, q2))
+            out += [(st[i][x] == st[j][x], i, j, x, p1, st[i][x], p2, st[j][x])
+                    for x in sorted(set(st[i]) & set(st[j]) - {EGO})
+                    if not (st[-1].get(EGO) == p1 and st[-1].get(x) == st[i][x])]
+    return out
+
+
+def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
+    """Hard question "Which sequence best describes the ego's response during the clip?": options
+    ``ego <P1> while <X> <Q1>, then ego <P2> while <X> <Q2>``, the grid of the ego's sequence {(P1, P2), E'} x the
+    actor's sequence {(Q1, Q2), S', S''} (:func:`_grid`, :func:`_sequences`; every cell false but the correct one).
+    Candidates with an actor that changes first, at most ``max_tries``."""
+    names = _names(memory)
+    st = read_states([e.text for e in memory], names)
+    cands = _multi_candidates(st)
     if not cands:
         raise NoQuestion("no_ego_change", "the ego's motion never changes while an actor is stated at both times")
-    best = min(c[0] for c in cands)
-    cands = [c for c in cands if c[0] == best]
+    order = sorted(range(len(cands)), key=lambda k, r=rng.random(len(cands)): (cands[k][0], r[k]))
     false = _false_check("multi_hop", MULTI_Q, memory, ages_s, false_in_scene)
-    for ci in rng.permutation(len(cands))[:max_tries]:
-        _, i, j, x, p1, q1, p2, q2 = cands[int(ci)]
-        opt = lambda a, b, c, d, x_=x: f"ego {a} while {x_} {b}, then ego {c} while {x_} {d}"  # noqa: E731
-        right = opt(p1, q1, p2, q2)
-        if false_in_scene is not None and false_in_scene(right):
+    for ci in order[:max_tries]:
+        _, i, j, x, p1, q1, p2, q2 = cands[ci]
+        opt = lambda e, a, x_=x: f"ego {e[0]} while {x_} {a[0]}, then ego {e[1]} while {x_} {a[1]}"  # noqa: E731
+        if false_in_scene is not None and false_in_scene(opt((p1, p2), (q1, q2))):
             continue
-        same = [m for m in names if m not in (x, EGO) and class_of(m) == class_of(x)]
-        pools = [[opt(p2, q1, p1, q2), opt(p1, q2, p2, q1), opt(p2, q2, p1, q1)],
-                 [opt(p1, q1, e, q2) for e in _alts(EGO, p2)] + [opt(e, q1, p2, q2) for e in _alts(EGO, p1)],
-                 [opt(p1, q1, p2, o) for o in _alts(x, q2)] + [mirror(right)] + [opt(p1, q1, p2, q2, m) for m in same]]
-        wrong = _pick([[o for o in pool if false(o)] for pool in pools], s.N_OPTIONS - 1, rng, {right})
+        ego_seen, x_seen = _seen(st, EGO), _seen(st, x)
+        ego_alts, x_alts = _alts(EGO, p1, rng, ego_seen), _alts(x, q1, rng, x_seen)
+        wrong = _grid_either((p1, p2), (q1, q2), _sequences(p1, p2, ego_alts, True), _sequences(p1, p2, ego_alts, False),
+                             _sequences(q1, q2, x_alts, True), _sequences(q1, q2, x_alts, False), opt,
+                             lambda e, a: false(opt(e, a)), _disjoint)
         if wrong is not None:
             why = "; ".join(_cite(memory, names, k, n_, p_, ages_s) for k, n_, p_ in
                             ((i, EGO, p1), (i, x, q1), (j, EGO, p2), (j, x, q2))) + "."
-            return _finish("multi_hop", MULTI_Q, [right], wrong, why, rng)
-    raise NoQuestion("few_distractors", f"none of {min(len(cands), max_tries)} candidate pairs has "
-                                        f"{s.N_OPTIONS - 1} false near misses")
+            return _finish("multi_hop", MULTI_Q, [opt((p1, p2), (q1, q2))], wrong, why, rng)
+    raise NoQuestion("few_distractors", f"none of {min(len(cands), max_tries)} candidate pairs fits a 2 x 3 grid "
+                                        f"of false options")
 
 
 BUILDERS = {"object": object_question, "past_anchor": past_anchor_question, "multi_hop": multi_hop_question}
