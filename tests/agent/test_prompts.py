@@ -64,3 +64,29 @@ def test_mcq_target_ends_its_rationale_with_the_chosen_option():
                          "car ahead brakes (B)\n")
     text = build_vqa(spec, np.zeros((0, 1, 1, 3), np.uint8), [], allway.question, allway.options).text
     assert text.endswith("Options: A. left car arrives earlier B. ego arrives earlier C. within 0.5 s\n")
+
+
+def test_answer_choice_scores_the_restated_option_of_decision_graph_questions():
+    """Hand-made replies: a decision-graph answer counts the option it restates word for word (as listed, its ``(X)``
+    and spacing aside), else its letter; an all-way answer counts its letter only."""
+    from admemo.agent.prompts import answer_choice, mcq_target
+    from admemo.schema.clip import MCQ
+    opts = ("car ahead brakes; later, car ahead is stopped", "car ahead leads the ego; later, car ahead brakes",
+            "car ahead leads the ego; later, car ahead is stopped")
+    q = MCQ("What links the scene 2.4 seconds ago with the situation 0.8 seconds ago?", opts, (1,),
+            "[-2.4s] car ahead leads the ego; [-0.8s] car ahead brakes. Thus, the answer is B.")
+    ask = lambda text: answer_choice(text, q.question, q.options)  # noqa: E731
+    target = mcq_target(q)
+    assert ask(target).chosen == 1 and ask(target).letter == 1 and ask(target).restated == 1
+    bound_wrong = target.replace("(B). Answer: B", "(A). Answer: A")  # right text, wrong letter: the text counts
+    assert (ask(bound_wrong).letter, ask(bound_wrong).restated, ask(bound_wrong).chosen) == (0, 1, 1)
+    spaced = "<|answer_start|> so:  car ahead brakes;  later, car ahead is stopped. Answer: C <|answer_end|>"
+    assert ask(spaced).chosen == 0  # the E3b form (no letter), spacing collapsed
+    for text in ("<|answer_start|> so: car ahead leads the ego (B). Answer: C <|answer_end|>",  # a prefix of two options
+                 "<|answer_start|> so: car ahead brakes; later, car ahead is stopped; or B. Answer: C <|answer_end|>",
+                 "<|answer_start|> [-0.8s] car ahead brakes. Answer: C <|answer_end|>"):  # nothing restated
+        assert ask(text).restated == -1 and ask(text).chosen == 2
+    assert ask("garbage").chosen == -1
+    allway = MCQ("Who first?", ("left car arrives earlier", "ego arrives earlier", "within 0.5 s"), (1,), "")
+    text = "<|answer_start|> so: ego arrives earlier. Answer: A <|answer_end|>"
+    assert answer_choice(text, allway.question, allway.options).chosen == 0  # the all-way world scores the letter

@@ -79,6 +79,9 @@ def test_general_eval_uses_every_keyframe_and_reports_table3(general_clips, tmp_
     assert r["memory_metrics"].startswith("n/a for this world")
     md = (tmp_path / "e" / "metrics.md").read_text()
     assert "minFDE" in md and "Corner" in md and "Stop SR" not in md and "n/a for this world" in md
+    # decision-graph questions: the scored answer (the restated option, else the letter) and the letter alone
+    assert all(c.mcq is not None for c in general_clips) and "mcq_acc" in r["metrics"] and "mcq_acc_letter" in r["metrics"]
+    assert "MCQ by letter" in md and len(r["ci95"]["mcq_acc_letter"]) == 2
     # forced all-way rule on general clips: fewer (or equal) keyframes, never more
     r2 = evaluate(dataclasses.replace(cfg, out=tmp_path / "e2", keyframes="before_stop"), policy)
     assert r2["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in general_clips))
@@ -92,6 +95,7 @@ def test_allway_eval_keeps_its_rule_and_gains_fde_corner(tiny_model_factory, tin
     r = evaluate(cfg, policy)
     clips = list(read_clips(tiny_data / "test.parquet"))[:2]
     assert r["world"] == "allway" and r["keyframe_rule"] == "before_stop"
+    assert "mcq_acc" in r["metrics"] and "mcq_acc_letter" not in r["metrics"]  # the all-way world: the letter only
     assert r["keyframes_before_stop"] == r["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in clips))
     # the co-waiting keyframes: their own predictions file (the all-keyframe rows under waiting_mask) and metrics
     want = np.concatenate([waiting_mask(c) for c in clips])

@@ -76,7 +76,8 @@ def test_answer_breakdown_reads_the_restated_option_its_letter_and_the_citations
     assert r["letter_matches_restated"] and r["cites_exact"]
     wrong = MCQ.letter((c + 1) % 6)
     r = answer_breakdown(target.replace(f"Answer: {MCQ.letter(c)}", f"Answer: {wrong}"), q, target)
-    assert r["parsed"] and not r["correct"] and r["restated_option"] == c and not r["letter_matches_restated"]
+    assert r["parsed"] and not r["correct_letter"] and r["restated_option"] == c and not r["letter_matches_restated"]
+    assert r["correct"]  # scored by the restated option (agent.prompts.answer_choice)
     cites = target.split("so: ")[0].split("<|answer_start|>")[1].strip()
     old = f"<|answer_start|> [-9.9s] x; so: {q.options[c]}. Answer: {MCQ.letter(c)} <|answer_end|>"  # E3b's form
     r = answer_breakdown(old, q, target)

@@ -18,12 +18,13 @@ entries a prompt gets is decided by :func:`admemo.agent.memory.prompt_memory` al
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
-from admemo.agent.grammar import (ANS_END, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, driving_end,
-                                  render_answer, render_driving, render_memory_block, render_tokens)
+from admemo.agent.grammar import (ANS_END, ANS_START, HIST_END, HIST_START, IMAGE, MEM_END, MEM_START, driving_end,
+                                  parse_answer, render_answer, render_driving, render_memory_block, render_tokens)
 from admemo.agent.spec import AgentSpec
 from admemo.schema.clip import DT_S, FRAME_TOL_S, FRAMES_PER_KEYFRAME, MCQ, CameraFrames, Clip, ClipError
 from admemo.sim.render import decode_frame
@@ -182,6 +183,50 @@ def mcq_target(q: MCQ) -> str:
     elif chosen not in why:
         why = f"{why.rstrip('.')}; so: {chosen}."
     return render_answer(why, letter)
+
+
+_LETTER_AFTER = re.compile(r"^(.*) \(([A-Z])\)$")
+
+
+@dataclass(frozen=True)
+class AnswerChoice:
+    """How one VQA response answers a question (option indices, -1 = none): ``letter``, the option of the letter
+    after ``Answer:``; ``restated``, the option the response restates after its last ``so: `` when that text equals
+    one option word for word as listed (:func:`restated_option`; decision-graph questions only); ``chosen``, the
+    answer that is scored (:func:`answer_choice`)."""
+    letter: int
+    restated: int
+
+    @property
+    def chosen(self) -> int:
+        return self.restated if self.restated >= 0 else self.letter
+
+
+def restated_option(text: str, options) -> int:
+    """The index of the option that the answer ``text`` restates after its last ``so: `` (up to ``Answer:``, the final
+    ``.`` and a ``(X)`` letter removed, spaces collapsed), when it equals one option word for word; else -1."""
+    body = str(text).split(ANS_START)[-1].split(ANS_END)[0]
+    if "so: " not in body:
+        return -1
+    said = body.rsplit("so: ", 1)[1].split("Answer:")[0].strip().rstrip(".").strip()
+    if (m := _LETTER_AFTER.match(said)) is not None:
+        said = m.group(1)
+    said = " ".join(said.split())
+    hits = [i for i, o in enumerate(options) if " ".join(str(o).split()) == said]
+    return hits[0] if len(hits) == 1 else -1
+
+
+def answer_choice(text: str, question: str, options) -> AnswerChoice:
+    """The scored answer of a VQA response. Decision-graph questions (:func:`labels_after`): the option the response
+    restates word for word (:func:`restated_option`), else the letter after ``Answer:``. Why: the target restates the
+    chosen option before its letter (:func:`mcq_target`), and a small model learns the restated text long before the
+    letter that goes with it (docs/experiments/2026-12-22-general-capabilities.md, E3c: the correct option restated in
+    68% of hard answers, the letter matching it in 20%); the restated option is the model's choice, stated in full,
+    and cannot hit several options. The letter alone stays reported beside it (``mcq_acc_letter``). All-way questions:
+    the letter only (their scoring is unchanged)."""
+    p = parse_answer(text, len(options))
+    letter = ord(p.answer) - ord("A") if p.answer is not None else -1
+    return AnswerChoice(letter, restated_option(text, options) if labels_after(question) else -1)
 
 
 def answer_target(clip: Clip) -> str:

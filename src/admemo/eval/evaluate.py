@@ -162,7 +162,8 @@ def batch_rollouts(job):
 _WORKER_POLICY: dict = {}
 
 
-GENERAL_KEYS = ["min_ade", "avg_ade", "ml_ade", "min_fde", "avg_fde", "ml_fde", "corner", "mcq_acc", "decode_rate"]
+GENERAL_KEYS = ["min_ade", "avg_ade", "ml_ade", "min_fde", "avg_fde", "ml_fde", "corner", "mcq_acc", "mcq_acc_letter",
+                "decode_rate"]
 """Table 3's columns (general driving) and the decode rate."""
 MEMORY_NA = ("n/a for this world: the memory fidelity metrics and the rule-based reader read the all-way-stop "
              "arrival grammar (admemo.eval.memory); general-driving memory has its own grammar")
@@ -287,7 +288,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     asked: dict[str, list] = {v: [] for v in variants}  # variant -> [(clip index, chosen (K,), correct, n options)]
     K = cfg.rollouts
     pred, gt, lp, valid, cidx, sel, wait = [], [], [], [], [], [], []
-    chosen, correct, n_opts, mcq_clip, ok = [], [], [], [], []
+    chosen, by_letter, correct, n_opts, mcq_clip, ok = [], [], [], [], [], []
     own: list = []
     bar = tqdm(total=len(clips), desc=f"eval[{cfg.memory_mode}]", unit="clip")
     starts = list(range(0, len(clips), cfg.clips_per_batch))
@@ -318,12 +319,12 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
             cidx.append(np.full(n, b0 + c)), sel.append(before_stop_mask(clip) if rule == "before_stop" else np.ones(n, bool))
             wait.append(waiting_mask(clip) if world == "allway" else np.zeros(n, bool))
             if clip.mcq is not None:
-                ans = np.full(K, -1)
+                ans, letter = np.full(K, -1), np.full(K, -1)
                 for r in res.records:
                     if r.clip == c and r.step < 0:
-                        ans[r.rollout] = r.answer
+                        ans[r.rollout], letter[r.rollout] = r.answer, r.answer_letter
                         ok.append(r.status.get("answer") == "ok")
-                chosen.append(ans)
+                chosen.append(ans), by_letter.append(letter)
                 correct.append(clip.mcq.correct)
                 n_opts.append(len(clip.mcq.options))
                 mcq_clip.append(b0 + c)
@@ -342,6 +343,9 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     # MCQ: (C, K) chosen indices and a (C, O) bool mask, O = the most options of any question (padding is False)
     arrays.update(mcq_chosen=np.array(chosen, np.int64).reshape(-1, K), mcq_correct=correct_mask(correct, n_opts),
                   mcq_clip_index=np.array(mcq_clip, np.int64), decode_ok=np.array(ok, bool))
+    if world == "general" and chosen:  # the letter alone beside the scored answer (agent.prompts.answer_choice)
+        arrays.update(mcq_chosen_letter=np.array(by_letter, np.int64).reshape(-1, K), mcq_correct_letter=arrays["mcq_correct"],
+                      mcq_clip_index_letter=arrays["mcq_clip_index"])
     for v, rows in asked.items():
         arrays.update({f"mcq_chosen_{v}": np.array([r[1] for r in rows], np.int64).reshape(-1, K),
                        f"mcq_correct_{v}": correct_mask([r[2] for r in rows], [r[3] for r in rows]),

@@ -24,9 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from admemo.agent.grammar import parse_answer
 from admemo.agent.memory import prompt_memory
-from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, build_vqa
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_choice, build_vqa
 from admemo.curation.allway import TimedQuestion, end_question, waiting_question
 from admemo.schema.clip import Clip
 
@@ -87,7 +86,6 @@ def ask(policy, spec: AgentSpec, res, variant: str, temperature: float, top_p: f
     chosen: dict[int, np.ndarray] = {}
     asked: dict[int, TimedQuestion] = {}
     for (c, i, tq), o in zip(jobs, outs):
-        parsed = parse_answer(o.text, len(tq.mcq.options))
-        chosen.setdefault(c, np.full(res.k, -1, np.int64))[i] = ord(parsed.answer) - ord("A") if parsed.answer else -1
+        chosen.setdefault(c, np.full(res.k, -1, np.int64))[i] = answer_choice(o.text, tq.mcq.question, tq.mcq.options).chosen
         asked[c] = tq
     return [Answers(c, chosen[c], asked[c]) for c in sorted(chosen)]

@@ -13,7 +13,8 @@ Arrays (see ``docs/format.md``)::
     mcq_chosen_<v>, mcq_correct_<v>, mcq_clip_index_<v>   the same for question variant v (optional):
                                       ``wait`` (the question asked while every asked vehicle still waits,
                                       :func:`admemo.curation.allway.waiting_question`), ``blank`` / ``wait_blank``
-                                      (the end / wait question with blank frames); metrics ``mcq_acc_<v>``
+                                      (the end / wait question with blank frames), ``letter`` (the end
+                                      question's answers by the letter alone, general world); metrics ``mcq_acc_<v>``
     decode_ok    (D,)         bool    every decoded part of every output (optional)
     traj_nll_tf  (N,)         float   teacher-forced NLL per trajectory token, nats (optional;
                                       ``admemo eval --teacher-forced``, :mod:`admemo.eval.teacher_forced`)
@@ -35,9 +36,10 @@ from admemo.metrics.core import MetricsConfig, aggregate, per_keyframe_metrics
 from admemo.metrics.language import decode_success_rate, mcq_accuracy, mcq_correct
 
 REQUIRED = ("pred_xy", "gt_xy")
-MCQ_VARIANTS = ("", "_wait", "_blank", "_wait_blank")
+MCQ_VARIANTS = ("", "_wait", "_blank", "_wait_blank", "_letter")
 """Suffixes of the MCQ key groups: the paper's end-of-clip question (""), the question that needs memory
-("_wait"), and both with blank frames."""
+("_wait"), both with blank frames, and the end-of-clip answers by the letter after ``Answer:`` alone ("_letter",
+general world: the scored answer is the restated option, :func:`admemo.agent.prompts.answer_choice`)."""
 OPTIONAL = ("logp", "pred_valid", "clip_index", "decode_ok", "traj_nll_tf") + tuple(
     f"{k}{v}" for v in MCQ_VARIANTS for k in ("mcq_chosen", "mcq_correct", "mcq_clip_index"))
 """Every key a predictions file may hold; any other key is refused (a misspelt key would be ignored)."""

@@ -9,7 +9,7 @@ COLUMNS = [  # key, header, is a rate (shown in %)
     ("min_fde", "minFDE ↓", False), ("avg_fde", "Avg. FDE ↓", False), ("ml_fde", "ML. FDE ↓", False),
     ("corner", "Corner ↓", False), ("stop_sr", "Stop SR ↑", True), ("go_sr", "Go SR ↑", True),
     ("d_pos", "Δpos ↓", False), ("d_dur", "Δdur ↓", False), ("roll", "Roll ↓", True),
-    ("mcq_acc", "MCQ Acc. ↑", True),
+    ("mcq_acc", "MCQ Acc. ↑", True), ("mcq_acc_letter", "MCQ by letter", True),
     # the question that needs memory and the frames-only checks (admemo.eval.question_time; not in the paper)
     ("mcq_acc_wait", "MCQ needs mem. ↑", True), ("mcq_acc_blank", "MCQ blank frames", True),
     ("mcq_acc_wait_blank", "MCQ needs mem., blank frames", True),

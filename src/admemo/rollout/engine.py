@@ -23,7 +23,7 @@ import torch
 
 from admemo.agent.grammar import BLOCK_MEM, BLOCK_TRAJ, BLOCK_VQA, TRAJ_END, TRAJ_START, parse_answer, parse_driving
 from admemo.agent.memory import prompt_memory, written_entry
-from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, current_speed, driving_prompt, driving_stop, vqa_prompt
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_choice, current_speed, driving_prompt, driving_stop, vqa_prompt
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.metrics.core import ade_per_rollout
 from admemo.models.base import Policy, PromptInput
@@ -44,7 +44,8 @@ class StepRecord:
     status: dict
     traj_xy: np.ndarray | None = None  # (64, 2) decoded trajectory, ego frame
     reward: float = 0.0
-    answer: int = -1  # chosen option (VQA), -1 unparsed
+    answer: int = -1  # scored option (VQA; agent.prompts.answer_choice), -1 unparsed
+    answer_letter: int = -1  # the option of the letter after "Answer:" alone, -1 unparsed
     memory: str | None = None  # the memory block this driving step wrote (any memory mode), None if it did not decode
     entry: str | None = None  # what this driving step added to its rollout's memory (memory; the CoT in mode cot)
 
@@ -152,9 +153,10 @@ def run_rollouts(policy: Policy, spec: AgentSpec, clips: list[Clip], k: int, tem
         for (c, i), p, o in zip(jobs, prompts, outs):
             q = clips[c].mcq
             parsed = parse_answer(o.text, len(q.options))
-            ans = ord(parsed.answer) - ord("A") if parsed.answer else -1
-            rec = StepRecord(c, i, -1, p, o.ids, o.logps, block_labels(markers, o.ids, "vqa"), parsed.status, answer=ans)
-            rec.reward = float(ans in q.correct)
+            ch = answer_choice(o.text, q.question, q.options)
+            rec = StepRecord(c, i, -1, p, o.ids, o.logps, block_labels(markers, o.ids, "vqa"), parsed.status,
+                             answer=ch.chosen, answer_letter=ch.letter)
+            rec.reward = float(ch.chosen in q.correct)
             res.records.append(rec)
     return res
 

@@ -32,7 +32,7 @@ from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo.agent.grammar import parse_answer
 from admemo.agent.memory import prompt_memory
-from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_target, vqa_prompt
+from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_choice, answer_target, vqa_prompt
 from admemo.curation.reading import read_answer, read_option
 from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
 from admemo.schema.clip import world_of
@@ -127,20 +127,23 @@ def train_vqa(cfg: LearnabilityConfig, model, samples: list[tuple]) -> list[floa
 
 
 @torch.no_grad()
-def answer(cfg: LearnabilityConfig, model, clips, spec: AgentSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Per clip: is the model's answer correct (C,) and did it decode (C,)."""
+def answer(cfg: LearnabilityConfig, model, clips, spec: AgentSpec, letter: bool = False) -> tuple[np.ndarray, ...]:
+    """Per clip: is the model's answer correct (C,) and did it decode (C,); with ``letter`` also whether the letter
+    after ``Answer:`` alone is correct (C,). The scored answer of :func:`admemo.agent.prompts.answer_choice`
+    (decision-graph questions: the restated option, else the letter)."""
     samples = _vqa_samples(spec, clips)
     qs = [c.mcq for c in clips if c.mcq is not None]
     gen = torch.Generator().manual_seed(cfg.seed)
-    right, ok = [], []
+    right, ok, by_letter = [], [], []
     for b0 in range(0, len(samples), cfg.eval_batch):
         outs = model.generate([p for p, _ in samples[b0:b0 + cfg.eval_batch]], cfg.temperature, 1.0,
                               cfg.max_new_tokens, STOP["vqa"], gen)
         for q, o in zip(qs[b0:b0 + cfg.eval_batch], outs):
             p = parse_answer(o.text, len(q.options))
-            a = ord(p.answer) - ord("A") if p.answer else -1
-            right.append(a in q.correct), ok.append(p.ok("answer"))
-    return np.array(right, float), np.array(ok, float)
+            ch = answer_choice(o.text, q.question, q.options)
+            right.append(ch.chosen in q.correct), ok.append(p.ok("answer")), by_letter.append(ch.letter in q.correct)
+    out = (np.array(right, float), np.array(ok, float))
+    return out + (np.array(by_letter, float),) if letter else out
 
 
 def _asked(clips, which: str | None) -> list:
@@ -186,8 +189,8 @@ def vqa_learnability(cfg: LearnabilityConfig) -> dict:
         model = _build(cfg, train)
         spec = spec_for(model, mode, cfg.window, "memory")
         losses = train_vqa(cfg, model, _vqa_samples(spec, train))
-        right, ok = answer(cfg, model, test, spec)
-        rows[mode] = dict(right=right, ok=ok, losses=losses)
+        right, ok, by_letter = answer(cfg, model, test, spec, letter=True)
+        rows[mode] = dict(right=right, ok=ok, letter=by_letter, losses=losses)
     ones = np.ones(len(test))
     ref, none = (rows["reference"]["right"], ones), (rows["none"]["right"], ones)
     d = paired_bootstrap(ref, none, cfg.n_boot, cfg.seed)
@@ -200,6 +203,7 @@ def vqa_learnability(cfg: LearnabilityConfig) -> dict:
     report = {
         "passed": passed,
         "mcq_acc": {m: float(rows[m]["right"].mean()) for m in rows},
+        "mcq_acc_letter": {m: float(rows[m]["letter"].mean()) for m in rows},
         "ci95": {m: list(cis[m]) for m in rows},
         "difference": d.to_dict(),
         "decode_rate": {m: float(rows[m]["ok"].mean()) for m in rows},

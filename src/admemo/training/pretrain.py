@@ -66,8 +66,8 @@ import torch
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
 from admemo import runid
-from admemo.agent.grammar import TRAJ_START, parse_answer, parse_driving, render_driving, render_memory_block
-from admemo.agent.prompts import STOP, AgentSpec, build_vqa, driving_text, mcq_target
+from admemo.agent.grammar import TRAJ_START, parse_driving, render_driving, render_memory_block
+from admemo.agent.prompts import STOP, AgentSpec, answer_choice, build_vqa, driving_text, mcq_target
 from admemo.configfile import config_to_dict, save_config
 from admemo.curation.allway import VehicleEvents, arrival_mcq, cot_text, state_at
 from admemo.curation.memory import EGO, ROLES, entry_age_s, format_entry, vehicle_name
@@ -319,14 +319,14 @@ def text_spec(model, window: int) -> AgentSpec:
 @torch.no_grad()
 def answer_accuracy(model, samples: list[tuple[PromptInput, str, MCQ]], batch: int = 50,
                     max_new_tokens: int = 64) -> np.ndarray:
-    """(N,) 1.0 where the greedy answer is a correct option (0.0: wrong or not decoded)."""
+    """(N,) 1.0 where the greedy answer is a correct option (0.0: wrong or not decoded); the scored answer of
+    :func:`admemo.agent.prompts.answer_choice` (decision-graph questions: the restated option, else the letter)."""
     right = []
     for b0 in range(0, len(samples), batch):
         chunk = samples[b0:b0 + batch]
         outs = model.generate([p for p, _, _ in chunk], 0.0, 1.0, max_new_tokens, STOP["vqa"])
         for (_, _, q), o in zip(chunk, outs):
-            a = parse_answer(o.text, len(q.options))
-            right.append(float(a.answer is not None and ord(a.answer) - ord("A") in q.correct))
+            right.append(float(answer_choice(o.text, q.question, q.options).chosen in q.correct))
     return np.array(right)
 
 

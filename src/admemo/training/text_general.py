@@ -237,15 +237,19 @@ _RESTATED_LETTER = re.compile(r"^(.*) \(([A-F])\)$")
 def answer_breakdown(text: str, q, target: str) -> dict:
     """How one greedy VQA response ``text`` to ``q`` (an :class:`~admemo.schema.clip.MCQ`) relates to its target
     (:func:`admemo.agent.prompts.mcq_target`: ``<cites>; so: <option> (<letter>). Answer: <letter>``; the older form
-    without the ``(<letter>)``) reads too): ``parsed`` (an ``Answer: X`` decoded), ``correct``, ``restated`` (the
-    text after the last ``so: ``, its ``(X)`` removed), ``restated_option`` (the index of the option it equals word for
-    word, else None), ``restated_letter`` (the ``(X)`` it carries, else None), ``letter_matches_restated`` (the
+    without the ``(<letter>)``) reads too): ``parsed`` (an ``Answer: X`` decoded), ``correct`` (the scored answer,
+    :func:`admemo.agent.prompts.answer_choice`: the restated option, else the letter), ``correct_letter`` (the letter
+    after ``Answer:`` alone), ``restated`` (the text after the last ``so: ``, its ``(X)`` removed), ``restated_option``
+    (the index of the option it equals word for word, :func:`admemo.agent.prompts.restated_option`, else None),
+    ``restated_letter`` (the ``(X)`` it carries, else None), ``letter_matches_restated`` (the
     answer letter is that option's letter), ``cites_exact`` (the citations before ``; so:`` equal the target's)."""
     from admemo.agent.grammar import parse_answer
+    from admemo.agent.prompts import answer_choice, restated_option
     a = parse_answer(text, len(q.options))
     body = a.rationale if a.answer is not None else text
     out = {"parsed": a.answer is not None, "answer": a.answer,
-           "correct": a.answer is not None and ord(a.answer) - ord("A") in q.correct,
+           "correct": answer_choice(text, q.question, q.options).chosen in q.correct,
+           "correct_letter": a.answer is not None and ord(a.answer) - ord("A") in q.correct,
            "restated": None, "restated_option": None, "restated_letter": None, "letter_matches_restated": False,
            "cites_exact": False}
     if "so: " not in body:
@@ -255,7 +259,8 @@ def answer_breakdown(text: str, q, target: str) -> dict:
     if (m := _RESTATED_LETTER.match(restated)) is not None:
         restated, out["restated_letter"] = m.group(1), m.group(2)
     out["restated"] = restated
-    out["restated_option"] = q.options.index(restated) if restated in q.options else None
+    k = restated_option(text, q.options)
+    out["restated_option"] = k if k >= 0 else None
     from admemo.schema.clip import MCQ
     out["letter_matches_restated"] = (out["restated_option"] is not None and a.answer is not None
                                       and a.answer == MCQ.letter(out["restated_option"]))
@@ -266,8 +271,9 @@ def answer_breakdown(text: str, q, target: str) -> dict:
 
 def heldout_report(model, spec, n: int, seed: int, keyframes: tuple[int, int], writing: bool,
                    max_new_tokens: int = 128, keep_answers: bool = False) -> dict:
-    """Greedy answers to ``n`` held-out generated easy and ``n`` hard questions (``mcq_acc_easy`` / ``mcq_acc_hard``,
-    their chance levels; ``reading_easy`` / ``reading_hard``: the shares of :func:`answer_breakdown`'s parsed answers,
+    """Greedy answers to ``n`` held-out generated easy and ``n`` hard questions (``mcq_acc_easy`` / ``mcq_acc_hard``: the
+    scored answer of :func:`admemo.agent.prompts.answer_choice`, the restated option else the letter;
+    ``mcq_acc_letter_easy`` / ``..._hard``: the letter alone; their chance levels; ``reading_easy`` / ``reading_hard``: the shares of :func:`answer_breakdown`'s parsed answers,
     restated options that are an option word for word, answer letters that are the restated option's, exact
     citations, and the count of each answer letter; ``keep_answers``: every response and its breakdown), and with
     ``writing`` the text-only memory writing of ``n`` held-out episodes at their last keyframe in the general grammar (:func:`admemo.curation.reading.general_fidelity`), next to the rule that
@@ -289,6 +295,7 @@ def heldout_report(model, spec, n: int, seed: int, keyframes: tuple[int, int], w
             outs += model.generate([p for p, _, _ in test[b0:b0 + 50]], 0.0, 1.0, max_new_tokens, STOP["vqa"])
         rows = [answer_breakdown(o.text, q, t) for o, (_, t, q) in zip(outs, test)]
         out[f"mcq_acc_{which}"] = float(np.mean([r["correct"] for r in rows]))
+        out[f"mcq_acc_letter_{which}"] = float(np.mean([r["correct_letter"] for r in rows]))
         out[f"chance_{which}"] = float(np.mean([len(q.correct) / len(q.options) for _, _, q in test]))
         out[f"reading_{which}"] = {
             "parsed": float(np.mean([r["parsed"] for r in rows])),
