@@ -45,7 +45,9 @@ class OptionPrior:
     (``fit``: Laplace-smoothed counts of each bigram in correct vs wrong options), answering the option with the
     highest sum (the first on a tie). It finds what a model can learn from the option texts over many questions
     (which predicates, orders or sequences tend to be the answer), which a one-question rule like
-    :func:`options_only_option` cannot."""
+    :func:`options_only_option` cannot: fitted on 2000 generated questions, it answers 50% of fresh generated hard
+    questions and 46-67% of a dev world's curated ones with the grid distractors (31-41% with the near misses;
+    docs/experiments/2026-12-22-general-capabilities.md, E4), since many alternatives are implausible for the name."""
 
     def __init__(self, mcqs=()):
         from collections import Counter
