@@ -206,8 +206,8 @@ def _false_check(kind, question, memory, ages_s, false_in_scene):
 
 def _alts(name: str, pred: str, rng, seen=()) -> list[str]:
     """The other predicates of ``name``'s class in random order, those in ``seen`` (what the memory states of the
-    name at some entry) first: a distractor is then a fact of the clip at another time where one exists, and its
-    words are as frequent in the data as the correct option's."""
+    name at some entry) first: a distractor part is then a fact of the clip at another time where one exists (the
+    rest of the vocabulary may be implausible for the name: the prior of E4)."""
     rest = [p for p in PREDICATES[class_of(name)] if p != pred]
     first = [p for p in dict.fromkeys(seen) if p in rest]
     other = [p for p in rest if p not in first]
@@ -224,10 +224,10 @@ def _grid(row, col, rows, cols, cell, ok, apart=lambda u, v: u != v, max_alts: i
 
     ``row`` / ``col`` are the correct option's two components, ``rows`` / ``cols`` candidate alternatives in order of
     preference, ``ok(r, c)`` whether cell (r, c) may be a distractor (false of the memory and the scene, well
-    formed), ``apart(c', c'')`` whether two column alternatives may stand together; at most ``max_alts`` alternatives per axis
-    are tried (``ok`` reads the memory). In the grid each row value is
-    shared by 3 options and each column value by 2, the correct option's as any other's, so the option set has no
-    centre that gives the answer away (docs/experiments/2026-12-22-general-capabilities.md, E3d: near-miss
+    formed), ``apart(c', c'')`` whether two column alternatives may stand together; at most ``max_alts``
+    alternatives per axis are tried (``ok`` reads the memory). In the grid each row value is shared by 3 options and
+    each column value by 2, the correct option's as any other's, so the option set has no centre that gives the answer
+    away (docs/experiments/2026-12-22-general-capabilities.md, E3d: near-miss
     distractors of one option let a rule that reads no memory answer 92-96% of hard questions)."""
     seen: dict = {}
     ok = lambda r, c, f=ok: seen[(r, c)] if (r, c) in seen else seen.setdefault((r, c), f(r, c))  # noqa: E731
