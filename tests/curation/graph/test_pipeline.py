@@ -80,19 +80,20 @@ def test_questions_and_their_answers(curated):
     q = clip.meta["questions"]
     assert clip.meta["question_kind"] == "object" and clip.meta["question_type"] == "easy"
     o = q["object"]
-    assert o["question"] == "What does the pedestrian on the right do during the clip?"
+    # the pedestrian's two facts have too few plausible alternatives for a grid (few_distractors), so the ego is asked
+    # about (the object question's last resort before the second pass with the whole vocabulary)
+    assert o["question"] == "What does the ego do during the clip?"
     assert len(set(o["options"])) == 6 and len(o["correct"]) == 1
-    assert o["options"][o["correct"][0]] == ("pedestrian on the right crosses from the right, then has cleared the "
-                                             "ego's path")
+    assert o["options"][o["correct"][0]] == "ego is stopped, then starts moving"
     assert clip.mcq.correct == tuple(o["correct"]) and clip.mcq.question == o["question"]
     pa = q["past_anchor"]
     # the light alone (three colours) fits no grid of distractors, so the pedestrian is asked about
     assert pa["question"] == "What links the scene 8.0 seconds ago with the situation 3.2 seconds ago?"
     ped = "pedestrian on the right "
     assert sorted(pa["options"]) == sorted(f"{ped}{p}; later, {ped}{r}" for p in ("crosses from the right",
-                                                                                    "stands in the ego's path")
+                                                                                    "waits at the roadside")
                                            for r in ("has cleared the ego's path", "enters the road",
-                                                     "waits at the roadside"))
+                                                     "moves along the road"))
     assert pa["options"][pa["correct"][0]] == f"{ped}crosses from the right; later, {ped}has cleared the ego's path"
     assert pa["rationale"] == (f"[-8.0s] {ped}crosses from the right; [-3.2s] {ped}has cleared the ego's path. "
                                f"Thus, the answer is {'ABCDEF'[pa['correct'][0]]}.")

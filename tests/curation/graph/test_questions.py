@@ -11,7 +11,7 @@ from admemo.curation.graph import schemas as s
 from admemo.curation.graph.grammar import EGO
 from admemo.curation.graph.questions import (NoQuestion, SceneOracle, entry_ages, multi_hop_question, option_holds,
                                               parse_option, past_anchor_question, object_question, verify)
-from admemo.eval.general.reading import options_only_accuracy
+from admemo.eval.general.reading import OptionPrior, options_only_accuracy
 from admemo.schema.clip import MCQ
 from admemo.training.text_general import draw_general
 
@@ -121,3 +121,17 @@ def test_options_only_rule_near_chance_on_generated_questions(which):
     qs = [ep.questions[k] for ep, k in (draw_general(rng, (8, 30), which) for _ in range(300))]
     acc = options_only_accuracy([MCQ(q.question, q.options, q.correct) for q in qs])
     assert acc < 0.35
+
+
+@pytest.mark.parametrize("which, most", [("easy", 0.42), ("hard", 0.30)])
+def test_option_text_prior_near_chance_on_generated_questions(which, most):
+    """A word-bigram prior over option texts (OptionPrior, reads no memory) fitted on 600 generated questions and
+    answering 400 fresh ones: with alternatives drawn uniformly from the class's predicates (many implausible for the
+    name) it answered 54% of easy and about half of hard ones; with alternatives weighted like the correct values
+    (admemo.curation.graph.plausible) it must stay far below (chance 1/6; the easy questions keep some prior, see the
+    module docstring)."""
+    fit, test = np.random.default_rng([29, 5]), np.random.default_rng([29, 6])
+    mcq = lambda q: MCQ(q.question, q.options, q.correct)  # noqa: E731
+    prior = OptionPrior([mcq(ep.questions[k]) for ep, k in (draw_general(fit, (8, 30), which) for _ in range(600))])
+    acc = prior.accuracy([mcq(ep.questions[k]) for ep, k in (draw_general(test, (8, 30), which) for _ in range(400))])
+    assert acc < most

@@ -19,14 +19,26 @@ number of options (3 for the axis of 2 values, 2 for the axis of 3) and no optio
 distractors built as near misses of the correct option (one part changed) made it the option most like the
 others, and a rule that reads no memory (:func:`admemo.eval.general.reading.options_only_option`) answered 92% of
 generated and 96% of curated hard questions (docs/experiments/2026-12-22-general-capabilities.md, E3d; with the
-grid: E4). Alternative predicates the memory states of the same name at other times come first; a sequence's
-alternatives keep its shape (a change stays a change) and, on the axis of 3, share no predicate with each other.
-Every distractor is kept only when it is false of the memory and, given the clip's tracks (``write(..., scene=)``;
-:class:`SceneOracle`), false of the scene: "during the clip" means at some entry's keyframe, a name means the object
-memory gives it. A question with no grid of false distractors raises ``NoQuestion("few_distractors")``. What the
-grid does not remove: the alternatives are other predicates of the class, some implausible for the name (``car ahead
-cuts in``), so a prior over option texts fitted on many questions (:class:`admemo.eval.general.reading.OptionPrior`)
-still finds the answer well above chance (E4).
+grid: E4). Every distractor is kept only when it is false of the memory and, given the clip's tracks (``write(...,
+scene=)``; :class:`SceneOracle`), false of the scene: "during the clip" means at some entry's keyframe, a name means
+the object memory gives it. A question with no grid of false distractors raises ``NoQuestion("few_distractors")``.
+
+**Plausible alternatives.** The grid alone left a second tell: its alternative predicates were drawn uniformly from
+the class's vocabulary, many of them never said of the name or in that place (``car ahead cuts in``, ``pedestrian on
+the left stands in the ego's path``, a last part ``... waits at the roadside``), so a word-bigram prior over option
+texts fitted on many questions (:class:`admemo.eval.general.reading.OptionPrior`) answered about half of the
+generated questions without memory (E4). So an alternative part value is drawn like a correct one: predicates the
+memory states of the same name at other times first, then the rest, each group in a random order weighted by
+:data:`admemo.curation.graph.plausible.CORRECT` (:func:`_weight`: a weight per kind and slot, e.g.
+``past_anchor/later`` or ``multi_hop/actor_first``, per name without its ordinal, and per predicate, fitted on the
+generator's own questions so that a predicate is about as frequent among a name's distractor parts as among its
+correct parts; a name the table lacks takes its class's weights). A predicate that is never the correct value of the
+name in that slot is drawn only when the clip's memory states it of the name (last), and a sequence alternative's weight is the product of its two predicates'. With
+few plausible values for a name a grid may not exist: the builders fall back to the next candidate, as before, and
+when no candidate has a grid, try all candidates again with every predicate of the class allowed, weight 0 last
+(:func:`_two_pass`), so that every question the whole vocabulary supports still exists.
+What is left (E5): where a name has 3-4 plausible values the grid is nearly forced, and which of them tends to be
+correct is the generator's, so the prior still finds the answer somewhat above chance on the easy questions.
 A kind the memory cannot support raises :class:`NoQuestion` with a reason of :data:`SKIP_REASONS`.
 :func:`option_holds` is the one definition of the right answer from the memory (:func:`verify` applies it to
 every option; :func:`parse_option` / :func:`claim_holds` are shared with the scene check). Ages are the
@@ -204,14 +216,55 @@ def _false_check(kind, question, memory, ages_s, false_in_scene):
     return false
 
 
-def _alts(name: str, pred: str, rng, seen=()) -> list[str]:
-    """The other predicates of ``name``'s class in random order, those in ``seen`` (what the memory states of the
-    name at some entry) first: a distractor part is then a fact of the clip at another time where one exists (the
-    rest of the vocabulary may be implausible for the name: the prior of E4)."""
-    rest = [p for p in PREDICATES[class_of(name)] if p != pred]
-    first = [p for p in dict.fromkeys(seen) if p in rest]
-    other = [p for p in rest if p not in first]
-    return [first[i] for i in rng.permutation(len(first))] + [other[i] for i in rng.permutation(len(other))]
+_ORDINALS = frozenset({"first", "second", "third", "fourth"})
+
+
+def _weight(slot: str | None, name: str, pred: str) -> float:
+    """The weight of ``pred`` as an alternative value of ``name`` in ``slot`` (``"<kind>/<slot>"``;
+    :data:`admemo.curation.graph.plausible.CORRECT`, the name without its ordinal, "first car ahead" -> "car ahead"):
+    a name the table lacks takes the sum of its class's rows; a class it lacks (or ``slot`` None), 1 for every
+    predicate. 0: never the correct value there (drawn only when the memory states it, :func:`_alts`)."""
+    from admemo.curation.graph.plausible import CORRECT
+
+    if slot is None:
+        return 1.0
+    table = CORRECT.get(slot, {})
+    key = " ".join(w for w in name.split(" ") if w not in _ORDINALS)
+    if key in table:
+        return float(table[key].get(pred, 0))
+    cls = class_of(name)
+    same = [v for k, v in table.items() if k != EGO and class_of(k) == cls] if cls != EGO else []
+    if not same:
+        return 1.0
+    return float(sum(v.get(pred, 0) for v in same))
+
+
+def _weighted_order(items: list, weights: list[float], rng) -> list:
+    """``items`` in a random order drawn without replacement with probability proportional to ``weights``
+    (Efraimidis-Spirakis keys); zero-weight items last, in random order."""
+    if not items:
+        return []
+    u = rng.random(len(items))
+    w = np.asarray(weights, float)
+    key = np.where(w > 0, -np.log(np.maximum(u, 1e-300)) / np.maximum(w, 1e-300), np.inf)
+    return [items[i] for i in np.lexsort((u, key))]
+
+
+def _alts(name: str, pred: str, rng, seen=(), slot: str | None = None, strict: bool = True) -> list[str]:
+    """The other predicates of ``name``'s class, those in ``seen`` (what the memory states of the name at some entry)
+    first; each group in a random order weighted by the predicate's weight as a value of the name in ``slot``
+    (:func:`_weight`); a predicate of weight 0 (never the correct value there) only when the memory states it, last:
+    a distractor part is then a fact of the clip at another time where one exists, else a value as plausible for the
+    name and slot as the correct one. Not ``strict`` (the builders' second pass): then the other weight-0 predicates
+    too, last, in random order."""
+    w = {p: _weight(slot, name, p) for p in PREDICATES[class_of(name)] if p != pred}
+    first = [p for p in dict.fromkeys(seen) if w.get(p, 0) > 0]
+    other = [p for p, x in w.items() if x > 0 and p not in first]
+    odd = [p for p in dict.fromkeys(seen) if w.get(p) == 0]  # stated by this clip's memory, never correct there
+    return (_weighted_order(first, [w[p] for p in first], rng) + _weighted_order(other, [w[p] for p in other], rng)
+            + [odd[i] for i in rng.permutation(len(odd))] + ([] if strict else _weighted_order(
+                [p for p, x in w.items() if x == 0 and p not in odd], [0.0] * sum(x == 0 and p not in odd
+                                                                          for p, x in w.items()), rng)))
 
 
 def _seen(states, name: str) -> list[str]:
@@ -250,7 +303,7 @@ def _grid_either(a, b, two_a, three_a, two_b, three_b, cell, ok, apart=lambda u,
             or _grid(b, a, two_b, three_a, lambda u, v: cell(v, u), lambda u, v: ok(v, u), apart))
 
 
-def object_question(memory, ages_s, rng, false_in_scene=None) -> s.QuestionDraft:
+def object_question(memory, ages_s, rng, false_in_scene=None, strict: bool = True) -> s.QuestionDraft:
     """Easy question about the object stated most often (ties: first seen; the ego when no object fits).
 
     An object whose stated fact changes gets sequence options ``<name> <P>, then <Q>`` (correct: a change the
@@ -268,11 +321,11 @@ def object_question(memory, ages_s, rng, false_in_scene=None) -> s.QuestionDraft
         seq = [x[name] for x in states if name in x]
         seq = [p for k, p in enumerate(seq) if k == 0 or p != seq[k - 1]]  # its stated facts, changes only
         if len(seq) >= 2:
-            made = _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true)
+            made = _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true, strict)
             if made is not None:
                 return made
         elif seq and true(f"{name} {seq[0]}"):
-            others = [f"{name} {r}" for r in _alts(name, seq[0], rng) if false(f"{name} {r}")]
+            others = [f"{name} {r}" for r in _alts(name, seq[0], rng, (), "object/one", strict) if false(f"{name} {r}")]
             if len(others) >= s.N_OPTIONS - 1:
                 first = next(i for i, x in enumerate(states) if x.get(name) == seq[0])
                 why = f"{_cite(memory, names, first, name, seq[0], ages_s)}."
@@ -282,7 +335,7 @@ def object_question(memory, ages_s, rng, false_in_scene=None) -> s.QuestionDraft
                                         f"(a 2 x 3 grid for a sequence)")
 
 
-def _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true) -> s.QuestionDraft | None:
+def _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true, strict=True) -> s.QuestionDraft | None:
     """The sequence question ``<name> <P>, then <Q>`` on one of the object's changes, or None when no change fits a
     grid of false distractors."""
     opt = lambda p, q: f"{name} {p}{THEN}{q}"  # noqa: E731
@@ -292,7 +345,7 @@ def _object_sequence(memory, names, states, name, seq, ages_s, rng, false, true)
         p, q = changes[int(k)]
         if not true(opt(p, q)):
             continue
-        alt_p, alt_q = _alts(name, p, rng, seq), _alts(name, q, rng, seq)
+        alt_p, alt_q = _alts(name, p, rng, seq, "object/first", strict), _alts(name, q, rng, seq, "object/then", strict)
         wrong = _grid_either(p, q, alt_p, alt_p, alt_q, alt_q, opt, ok)
         if wrong is not None:
             i = next(i for i, x in enumerate(states) if x.get(name) == p)
@@ -316,7 +369,7 @@ def _anchor_candidates(st) -> list[tuple]:
     return out
 
 
-def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
+def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40, strict: bool = True) -> s.QuestionDraft:
     """Hard question "What links the scene <a> with the situation <b>?" on the anchored fact ``<X> <P>`` (at entry
     a, no longer at b nor at the last entry) and the later fact ``<Y> <Q>`` (at b, not at a): options
     ``<X> <P>; later, <Y> <Q>``, the grid ``{X P, X P'} x {Y Q, Y Q', Y Q''}`` (:func:`_grid`; every cell false but
@@ -337,8 +390,8 @@ def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: in
         false = _false_check("past_anchor", question, memory, ages_s,
                              None if false_in_scene is None else lambda o, q_=question: false_in_scene(o, q_))
         ok = lambda r, c: (r[0] != c[0] or r[1] != c[1]) and false(opt(r, c))  # noqa: E731
-        rows = [(x, p2) for p2 in _alts(x, p, rng, _seen(st, x))]
-        cols = [(y, q2) for q2 in _alts(y, q, rng, _seen(st, y))]
+        rows = [(x, p2) for p2 in _alts(x, p, rng, _seen(st, x), "past_anchor/anchor", strict)]
+        cols = [(y, q2) for q2 in _alts(y, q, rng, _seen(st, y), "past_anchor/later", strict)]
         wrong = _grid_either((x, p), (y, q), rows, rows, cols, cols, opt, ok)
         if wrong is not None:
             why = f"{_cite(memory, names, a, x, p, ages_s)}; {_cite(memory, names, b, y, q, ages_s)}."
@@ -347,16 +400,25 @@ def past_anchor_question(memory, ages_s, rng, false_in_scene=None, max_tries: in
                                         f"of false options")
 
 
-def _sequences(first: str, second: str, alts: list[str], swap: bool) -> list[tuple[str, str]]:
+def _sequences(first: str, second: str, alts: list[str], swap: bool, rng=None, name: str = "", slot: str | None = None,
+               seen=(), strict: bool = True) -> list[tuple[str, str]]:
     """Alternatives to the sequence (first, second) that keep its shape (a change stays a change, a constant a
     constant) and share no predicate with it, so that no two sequences on an axis of 3 are near misses of each other
     (:func:`_grid`'s ``apart``: disjoint); on the axis of 2 (``swap``) the swapped order comes first, since
-    {(P1, P2), (P2, P1)} is symmetric too."""
+    {(P1, P2), (P2, P1)} is symmetric too. The others: those with more predicates in ``seen`` first, each group in a
+    random order (``rng``) weighted by the product of the two predicates' weights as the correct values of ``name`` in
+    ``<slot>_first`` and ``<slot>_then`` (:func:`_weight`); weight-0 pairs are dropped, or (not ``strict``) last."""
     rest = [o for o in alts if o not in (first, second)]
-    if first == second:
-        return [(o, o) for o in rest]
-    out = [(u, v) for u in rest for v in rest if u != v]
-    return ([(second, first)] if swap else []) + out
+    out = [(o, o) for o in rest] if first == second else [(u, v) for u in rest for v in rest if u != v]
+    if rng is not None:
+        w = [_weight(slot and f"{slot}_first", name, u) * _weight(slot and f"{slot}_then", name, v) for u, v in out]
+        zero = [o for o, x in zip(out, w) if x == 0]
+        out, w = [o for o, x in zip(out, w) if x > 0], [x for x in w if x > 0]
+        hits = [(u in seen) + (v in seen) for u, v in out]
+        out = [x for h in (2, 1, 0) for x in _weighted_order([o for o, k in zip(out, hits) if k == h],
+                                                              [o for o, k in zip(w, hits) if k == h], rng)]
+        out += [] if strict else [zero[i] for i in rng.permutation(len(zero))]
+    return out if first == second else ([(second, first)] if swap else []) + out
 
 
 def _disjoint(u: tuple, v: tuple) -> bool:
@@ -378,7 +440,7 @@ def _multi_candidates(st) -> list[tuple]:
     return out
 
 
-def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40) -> s.QuestionDraft:
+def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int = 40, strict: bool = True) -> s.QuestionDraft:
     """Hard question "Which sequence best describes the ego's response during the clip?": options
     ``ego <P1> while <X> <Q1>, then ego <P2> while <X> <Q2>``, the grid of the ego's sequence {(P1, P2), E'} x the
     actor's sequence {(Q1, Q2), S', S''} (:func:`_grid`, :func:`_sequences`; every cell false but the correct one).
@@ -397,8 +459,11 @@ def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int 
             continue
         ego_seen, x_seen = _seen(st, EGO), _seen(st, x)
         ego_alts, x_alts = _alts(EGO, p1, rng, ego_seen), _alts(x, q1, rng, x_seen)
-        wrong = _grid_either((p1, p2), (q1, q2), _sequences(p1, p2, ego_alts, True), _sequences(p1, p2, ego_alts, False),
-                             _sequences(q1, q2, x_alts, True), _sequences(q1, q2, x_alts, False), opt,
+        eg = dict(rng=rng, name=EGO, slot="multi_hop/ego", seen=ego_seen, strict=strict)
+        xa = dict(rng=rng, name=x, slot="multi_hop/actor", seen=x_seen, strict=strict)
+        wrong = _grid_either((p1, p2), (q1, q2), _sequences(p1, p2, ego_alts, True, **eg),
+                             _sequences(p1, p2, ego_alts, False, **eg), _sequences(q1, q2, x_alts, True, **xa),
+                             _sequences(q1, q2, x_alts, False, **xa), opt,
                              lambda e, a: false(opt(e, a)), _disjoint)
         if wrong is not None:
             why = "; ".join(_cite(memory, names, k, n_, p_, ages_s) for k, n_, p_ in
@@ -408,6 +473,25 @@ def multi_hop_question(memory, ages_s, rng, false_in_scene=None, max_tries: int 
                                         f"of false options")
 
 
+def _two_pass(build):
+    """``build`` with plausible alternatives only (``strict``), else, when that finds no grid
+    (``NoQuestion("few_distractors")``), once more with every predicate of the class allowed (weight 0 last), so that
+    a question that the whole vocabulary supports still exists (a less plausible one)."""
+    import functools
+
+    @functools.wraps(build)
+    def run(memory, ages_s, rng, false_in_scene=None, **kw):
+        try:
+            return build(memory, ages_s, rng, false_in_scene, **kw)
+        except NoQuestion as e:
+            if e.reason != "few_distractors" or kw.get("strict") is not None:
+                raise
+        return build(memory, ages_s, rng, false_in_scene, strict=False, **kw)
+    return run
+
+
+object_question, past_anchor_question, multi_hop_question = map(_two_pass, (object_question, past_anchor_question,
+                                                                             multi_hop_question))
 BUILDERS = {"object": object_question, "past_anchor": past_anchor_question, "multi_hop": multi_hop_question}
 
 
