@@ -47,7 +47,9 @@ class OptionPrior:
     (which predicates, orders or sequences tend to be the answer), which a one-question rule like
     :func:`options_only_option` cannot: fitted on 2000 generated questions, it answers 50% of fresh generated hard
     questions and 46-67% of a dev world's curated ones with the grid distractors (31-41% with the near misses;
-    docs/experiments/2026-12-22-general-capabilities.md, E4), since many alternatives are implausible for the name."""
+    docs/experiments/2026-12-22-general-capabilities.md, E4), since many alternatives are implausible for the name;
+    with alternatives weighted like the correct values (:mod:`admemo.curation.graph.plausible`) 27% of hard and 29%
+    of easy generated questions (E5)."""
 
     def __init__(self, mcqs=()):
         from collections import Counter
