@@ -122,6 +122,22 @@ def load_sharded(ckpt: Path, model, optimizer=None) -> None:
     set_state_dict(model, optimizer, model_state_dict=msd, optim_state_dict=osd)
 
 
+def restore(ckpt: Path, model, optimizer, sharded: bool, scheduler=None) -> int:
+    """Resume a trainer from ``ckpt``: the optimizer state (from the DCP shards when ``sharded``, which also load
+    the model, else from the full checkpoint's trainer state), the scheduler when given, and the RNG state; returns
+    the step to continue from. The one resume path of ``train_sft`` and ``train_rl``."""
+    from admemo.checkpoints import load_trainer_state, set_rng_state
+    st = load_trainer_state(ckpt)
+    if sharded:
+        load_sharded(ckpt, model, optimizer)
+    else:
+        optimizer.load_state_dict(st["optimizer"])
+    if scheduler is not None:
+        scheduler.load_state_dict(st["scheduler"])
+    set_rng_state(st["rng"])
+    return st["step"]
+
+
 def sharded_meta(ckpt: Path) -> dict:
     return json.loads((Path(ckpt) / SHARDED_FILE).read_text())
 

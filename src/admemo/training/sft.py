@@ -39,8 +39,7 @@ from admemo.errors import AdmemoError
 from admemo.models.registry import stamp_model
 from admemo.schema.clip import FRAMES_PER_KEYFRAME, world_of
 from admemo.schema.io import SkipReport, check_disjoint_splits, read_clips
-from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint,
-                                    seed_everything, set_rng_state)
+from admemo.training.common import MetricLogger, find_checkpoint, save_checkpoint, seed_everything
 from admemo.training.guards import check_finite, check_weights
 from admemo.training.samples import SFTSample, clip_samples, corpus, count_samples
 
@@ -386,16 +385,7 @@ def train_sft(cfg: SFTConfig) -> Path:
     if rank == 0 and not resuming:
         from admemo.training.report import schedule_warnings
         schedule_warnings("train sft", total, cfg.warmup_steps, len(index), cfg.batch_size)
-    step = 0
-    if resuming:
-        st = load_trainer_state(ckpt)
-        if sharded:
-            dck.load_sharded(ckpt, model, opt)
-        else:
-            opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
-        step = st["step"]
-        set_rng_state(st["rng"])
+    step = dck.restore(ckpt, model, opt, sharded, sched) if resuming else 0
     lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
     save_sharded = cfg.dist.sharded_checkpoints() or lora is not None  # LoRA adapters resume from a sharded one
     logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if rank == 0 else None

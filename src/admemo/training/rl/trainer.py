@@ -43,8 +43,7 @@ from admemo.models.loading import load_policy
 from admemo.models.registry import stamp_model
 from admemo.rollout.engine import run_rollouts
 from admemo.schema.io import SkipReport, check_disjoint_splits, read_clips
-from admemo.training.common import (MetricLogger, find_checkpoint, load_trainer_state, save_checkpoint, seed_everything,
-                                    set_rng_state)
+from admemo.training.common import MetricLogger, find_checkpoint, save_checkpoint, seed_everything
 from admemo.training.guards import check_finite, check_weights
 from admemo.training.rl.core import dacapo_advantages, ppo_loss, token_advantages
 from admemo.training.sft import spec_for
@@ -315,15 +314,7 @@ def train_rl(cfg: RLConfig) -> Path:
     else:
         engine = make_engine("hf", model if infer is None else infer, colocated=infer is None)
     try:  # the engine is closed however the loop ends (the vllm engine's launcher variables end with it)
-        step = 0
-        if resuming:
-            st = load_trainer_state(ckpt)
-            if sharded:
-                dck.load_sharded(ckpt, model, opt)
-            else:
-                opt.load_state_dict(st["optimizer"])
-            step = st["step"]
-            set_rng_state(st["rng"])
+        step = dck.restore(ckpt, model, opt, sharded) if resuming else 0
         lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
         save_sharded = cfg.dist.sharded_checkpoints() or lora is not None
         logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if env.main else None
