@@ -207,13 +207,14 @@ GENERAL_PRESETS = {
     # questions, easy and hard, a quarter of each batch memory writing; the development world's config of
     # docs/experiments/2026-12-22-general-capabilities.md, E4, where that model reads curated memory on hard questions),
     # and SFT rehearses 8 generated text-VQA samples per batch (half hard). The reading check (300 steps, the all-way
-    # standard's budget) and portability (the text-pretrained model as the frozen answerer) run beside the rows.
+    # standard's budget) and portability run beside the rows; portability's frozen answerer is the text-pretrained
+    # model, whose "no memory" is an empty memory block (it never read a prompt without one).
     "standard": GeneralPreset(clips=150, tiny=True, shard_size=50, window=30,
                               sft=SFT(epochs=3.0, batch_size=16, tiny=TINY_MODEL, c1=1.0, micro_batches=4, text_vqa=8),
                               pretrain=Pretrain(steps=1500, batch_size=16, lr=3e-3, curriculum=0.3, memory_writing=0.25,
                                                 hard=0.5, eval_questions=100),
                               learnability=Learnability(steps=300),
-                              portability=Portability(),
+                              portability=Portability(no_memory="empty_block"),
                               rl=RL(steps=6, clips_per_step=4, k=6, max_new_tokens=96),
                               eval=Eval(rollouts=6, clips_per_batch=10, max_new_tokens=96, bootstrap=1000)),
     # GPU, paper scale: SFT with Table 7's values, Da Capo one epoch over the RL split (12 clips x 12 rollouts).
