@@ -70,6 +70,18 @@ RIG = {FRONT: (0.0, (1.7, 0.0, 1.5)), CROSS_LEFT: (70.0, (1.7, 0.9, 1.3)), CROSS
 """Known cameras: name -> (yaw deg, mount xyz m); all 120 deg horizontal FOV, pitched 4 deg down."""
 
 
+def check_rig(cfg) -> None:
+    """A world config's ``cameras`` (one or more distinct rig cameras) and ``side_frames`` (an integer in 1..4),
+    refused through :func:`admemo.checks.fail` (both worlds' configs call it)."""
+    from admemo import checks
+    from admemo.schema.clip import FRAMES_PER_KEYFRAME
+    if not cfg.cameras or len(set(cfg.cameras)) != len(cfg.cameras) or any(c not in RIG for c in cfg.cameras):
+        checks.fail(cfg, "cameras", f"distinct rig camera names ({', '.join(RIG)})", tuple(cfg.cameras))
+    if isinstance(cfg.side_frames, bool) or not isinstance(cfg.side_frames, int) or \
+            not 1 <= cfg.side_frames <= FRAMES_PER_KEYFRAME:
+        checks.fail(cfg, "side_frames", f"an integer in 1..{FRAMES_PER_KEYFRAME}", cfg.side_frames)
+
+
 def default_rig(width: int = 160, height: int = 80, cameras: tuple[str, ...] = (FRONT, CROSS_LEFT, CROSS_RIGHT),
                 side_frames: int = 1) -> tuple[CameraSpec, ...]:
     """Rig cameras in the order of ``cameras`` (front first by default, so ``clip.cameras[0]`` is the

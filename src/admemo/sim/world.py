@@ -27,7 +27,8 @@ import numpy as np
 
 from admemo.geometry import CURATION
 from admemo.schema.clip import DT_S, FUTURE_STEPS, AgentTracks, Clip, EgoTrack
-from admemo.sim.geometry import MANEUVERS, Intersection, Path, conflict_clear_s
+from admemo.sim.dynamics import PathState, integrate, stop_acc
+from admemo.sim.geometry import MANEUVERS, Intersection, conflict_clear_s
 
 
 @dataclass(frozen=True)
@@ -97,36 +98,22 @@ class WorldConfig:
         checks.at_least(self, 0, "tie_offset_s", "tie_s", "end_after_arrival_s")
         checks.unit_closed(self, "queue_prob")
         checks.positive(self, "max_sim_s")
-        _check_rig(self)
-
-
-def _check_rig(cfg) -> None:
-    """``cameras``: one or more distinct rig cameras; ``side_frames`` in 1..4."""
-    from admemo import checks
-    from admemo.schema.clip import FRAMES_PER_KEYFRAME
-    from admemo.sim.camera import RIG
-    if not cfg.cameras or len(set(cfg.cameras)) != len(cfg.cameras) or any(c not in RIG for c in cfg.cameras):
-        checks.fail(cfg, "cameras", f"distinct rig camera names ({', '.join(RIG)})", tuple(cfg.cameras))
-    if isinstance(cfg.side_frames, bool) or not isinstance(cfg.side_frames, int) or \
-            not 1 <= cfg.side_frames <= FRAMES_PER_KEYFRAME:
-        checks.fail(cfg, "side_frames", f"an integer in 1..{FRAMES_PER_KEYFRAME}", cfg.side_frames)
+        from admemo.sim.camera import check_rig
+        check_rig(self)
 
 
 @dataclass
-class Vehicle:
+class Vehicle(PathState):
+    """One vehicle of the all-way stop (the ego too): its :class:`~admemo.sim.dynamics.PathState` (path, box,
+    ``s``, ``v``, ``v_des`` = cruise speed, ``a_max``, ``b_comf``; keyword-only) plus its approach (0-3, the
+    ego's is 0), maneuver, the stop's dwell and reaction times (s), spawn time (s) and the right-of-way state."""
+
     vid: str
     approach: int
     maneuver: str
-    path: Path
-    size_lwh: np.ndarray
-    v_cruise: float
-    a_max: float
-    b_comf: float
     dwell: float
     reaction: float
     spawn_t: float
-    s: float = 0.0
-    v: float = 0.0
     arrived_t: float | None = None  # came to rest at the line
     granted_t: float | None = None
     cleared: bool = False  # left the box
@@ -158,41 +145,22 @@ class Scenario:
     start_index: int = 0  # simulation step of t_s[0] (the burn-in cut off; closed loop replays from step 0)
 
 
-def _idm(v, gap, dv, v0, a, b, s0=2.0, headway=1.2):
-    s_star = s0 + max(0.0, v * headway + v * dv / (2 * np.sqrt(a * b)))
-    return a * (1 - (v / max(v0, 0.1)) ** 4 - (s_star / max(gap, 0.05)) ** 2)
-
-
 def _long_acc(v: Vehicle, line_gap_m: float | None) -> float:
-    """Free-road IDM acceleration, limited by the stop line ``line_gap_m`` ahead (None: granted).
-
-    Braking for the line is a constant-deceleration stop 0.3 m before it, begun once that needs
-    0.6 x the comfortable deceleration (IDM's own approach to a standing obstacle creeps for
-    seconds at walking speed, which blurs the moment of arrival)."""
-    acc = _idm(v.v, 1e3, 0.0, v.v_cruise, v.a_max, v.b_comf)
+    """Free-road IDM acceleration, limited by the stop line ``line_gap_m`` ahead (None: granted): a
+    constant-deceleration stop 0.3 m before it (:func:`admemo.sim.dynamics.stop_acc`)."""
+    acc = v.free_acc()
     if line_gap_m is not None:
-        need = v.v * v.v / (2 * max(line_gap_m - 0.3, 0.01))
-        if need >= 0.6 * v.b_comf or line_gap_m < 0.35:
-            acc = min(acc, -need)
+        acc = min(acc, stop_acc(v.v, line_gap_m, v.b_comf))
     return acc
-
-
-def _integrate(v: Vehicle, acc: float, dt: float) -> None:
-    acc = float(np.clip(acc, -8.0, v.a_max))
-    v_new = max(0.0, v.v + acc * dt)
-    if acc < 0 and v_new < 0.05:  # a stop ends at rest, not in an asymptotic crawl
-        v_new = 0.0
-    v.s += 0.5 * (v.v + v_new) * dt
-    v.v = v_new
 
 
 def _solo_stop_s(v: Vehicle, dt: float, v_stop: float = CURATION.v_stop_mps) -> float:
     """Time (s) from spawn (s = 0, cruise speed) until the vehicle, alone, slows to <= 0.3 m/s at its
     line: the curation's arrival (the start of its stop)."""
-    probe = Vehicle(v.vid, v.approach, v.maneuver, v.path, v.size_lwh, v.v_cruise, v.a_max, v.b_comf, v.dwell,
-                    v.reaction, 0.0, 0.0, v.v_cruise)
+    probe = Vehicle(v.vid, v.approach, v.maneuver, v.dwell, v.reaction, 0.0, path=v.path, size_lwh=v.size_lwh,
+                    v_des=v.v_des, a_max=v.a_max, b_comf=v.b_comf, s=0.0, v=v.v_des)
     for k in range(1, 2000):
-        _integrate(probe, _long_acc(probe, probe.path.s_line - (probe.s + probe.size_lwh[0] / 2)), dt)
+        integrate(probe, _long_acc(probe, probe.path.s_line - (probe.s + probe.size_lwh[0] / 2)), dt)
         if probe.v <= v_stop:
             return k * dt
     raise RuntimeError(f"{v.vid} never stops at its line")
@@ -202,10 +170,11 @@ def _sample_vehicles(rng, inter: Intersection, cfg: WorldConfig) -> list[Vehicle
     def make(vid, approach):
         man = str(rng.choice(MANEUVERS, p=[0.5, 0.25, 0.25]))
         size = np.array([rng.uniform(4.2, 5.2), rng.uniform(1.8, 2.0), rng.uniform(1.4, 1.9)])
-        v = Vehicle(vid, approach, man, inter.path(approach, man), size, rng.uniform(*cfg.cruise_mps),
-                    rng.uniform(*cfg.max_accel), rng.uniform(*cfg.comfort_decel), rng.uniform(*cfg.dwell_s),
-                    rng.uniform(*cfg.reaction_s), 0.0)
-        v.v = v.v_cruise
+        path, v_des = inter.path(approach, man), rng.uniform(*cfg.cruise_mps)
+        a_max, b_comf, dwell = rng.uniform(*cfg.max_accel), rng.uniform(*cfg.comfort_decel), rng.uniform(*cfg.dwell_s)
+        v = Vehicle(vid, approach, man, dwell, rng.uniform(*cfg.reaction_s), 0.0, path=path, size_lwh=size,
+                    v_des=v_des, a_max=a_max, b_comf=b_comf)
+        v.v = v.v_des
         return v
 
     ego = make("ego", 0)
@@ -279,8 +248,8 @@ def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, confli
             for u in act:
                 if u is not v and u.approach == v.approach and u.s > v.s and u.s - v.s < 80:
                     gap = (u.s - u.size_lwh[0] / 2) - front
-                    acc = min(acc, _idm(v.v, gap, v.v - u.v, v.v_cruise, v.a_max, v.b_comf))
-        _integrate(v, acc, dt)
+                    acc = min(acc, v.follow_acc(gap, u.v))
+        integrate(v, acc, dt)
         near_line = v.path.s_line - (v.s + v.size_lwh[0] / 2) < 3.0
         if v.stop_t is None and v.granted_t is None and v.v <= CURATION.v_stop_mps and near_line:
             v.stop_t = t + dt  # the state after this step is the one at t + dt

@@ -5,8 +5,8 @@ Baselines (every keyframe of every clip, one prediction each, ego frame at t0, 6
 
 * **constant velocity** (:func:`constant_velocity`): straight ahead at the speed at t0;
 * **IDM along the lane** (:func:`idm_along_lane`): the ego follows the centre line of the lane it is in at t0
-  (``clip.meta["map"]``; its offset from the line held), IDM (:func:`admemo.sim.world._idm`, the world's own
-  integrator) behind the nearest road user ahead on that lane as the frame at t0 shows it (position and speed from
+  (``clip.meta["map"]``; its offset from the line held), IDM (:func:`admemo.sim.dynamics.idm`, the worlds' own
+  law; integrated as :func:`admemo.sim.dynamics.integrate` without its snap to rest) behind the nearest road user ahead on that lane as the frame at t0 shows it (position and speed from
   the tracks at t0 - 0.1 s and t0, then constant speed) and in front of a red or yellow light's stop line. Desired
   speed: the highest speed the ego drove up to t0, at least :data:`V_MIN` (the world's slowest cruise speed).
   It uses the present only, as a driver without memory could; no lane change, no nudge, no waiting for gaps.
@@ -25,7 +25,7 @@ import numpy as np
 from admemo.metrics.bootstrap import align_clips, paired_bootstrap, ratio
 from admemo.metrics.predictions import clip_metric_sums, load_predictions
 from admemo.schema.clip import DT_S, FUTURE_STEPS
-from admemo.sim.world import _idm
+from admemo.sim.dynamics import idm
 
 V_MIN = 8.0
 """Lowest desired speed of the IDM baseline (m/s): the world's slowest cruise speed (GeneralWorldConfig.cruise_mps)."""
@@ -128,9 +128,9 @@ def idm_along_lane(clip) -> np.ndarray:
             ahead = [(b, vb) for b, vb in ahead if b > s - 0.5]
             if ahead:
                 b, vb = min(ahead)
-                acc = _idm(v, b - s, v - vb, v_des, IDM["a"], IDM["b"], IDM["s0"], IDM["headway"])
+                acc = idm(v, b - s, v - vb, v_des, IDM["a"], IDM["b"], IDM["s0"], IDM["headway"])
             else:
-                acc = _idm(v, 1e3, 0.0, v_des, IDM["a"], IDM["b"], IDM["s0"], IDM["headway"])
+                acc = idm(v, 1e3, 0.0, v_des, IDM["a"], IDM["b"], IDM["s0"], IDM["headway"])
             v_new = max(0.0, v + float(np.clip(acc, -8.0, IDM["a"])) * DT_S)
             s += 0.5 * (v + v_new) * DT_S
             v = v_new

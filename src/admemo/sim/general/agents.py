@@ -4,10 +4,10 @@ A :class:`Mover` (car, truck, cyclist, pedestrian; the ego too) moves along a la
 length ``s`` with speed ``v``, plus a lateral offset ``d(s)`` made of smooth steps (nudges, lane
 changes, cut-ins): ``d(s) = base + sum_i delta_i * smooth((s - s_i) / L_i)``. Its pose is the path
 pose shifted along the normal, heading the path heading plus ``atan(d'(s))``, so lateral motion is
-kinematically consistent (bounded curvature, no sideways slip) even at low speed. Longitudinal
-control is IDM (``admemo.sim.world._idm``) and the world's integrator (``admemo.sim.world._integrate``:
-10 Hz, acceleration clipped to [-8, a_max], stops end at rest); one definition each, shared with
-the all-way-stop world.
+kinematically consistent (bounded curvature, no sideways slip) even at low speed. Its longitudinal
+state, IDM and the integrator (10 Hz, acceleration clipped to [-8, a_max], stops end at rest) are
+:mod:`admemo.sim.dynamics`'s (:class:`~admemo.sim.dynamics.PathState`, its base), shared with the
+all-way-stop world's vehicles.
 
 A :class:`Light` is a static agent whose lamp follows a schedule of (start time s, state code into
 :data:`admemo.schema.clip.AGENT_STATES`).
@@ -20,9 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from admemo.schema.clip import AGENT_STATES
-from admemo.sim.geometry import Path
-from admemo.sim.world import _idm as idm  # noqa: F401 - re-exported: the one IDM of the embedded worlds
-from admemo.sim.world import _integrate as integrate  # noqa: F401
+from admemo.sim.dynamics import PathState, integrate
 
 RED, YELLOW, GREEN = (AGENT_STATES.index(x) for x in ("red", "yellow", "green"))
 SIZES = {"car": ((4.2, 5.0), (1.8, 2.0), (1.45, 1.8)), "truck": ((8.0, 11.0), (2.4, 2.6), (3.2, 3.8)),
@@ -43,23 +41,16 @@ def smooth(u):
 
 
 @dataclass
-class Mover:
-    """One moving (or parked) road user. Arc length ``s`` m and speed ``v`` m/s along ``path``.
+class Mover(PathState):
+    """One moving (or parked) road user: its :class:`~admemo.sim.dynamics.PathState` (``path``, ``size_lwh``,
+    arc length ``s`` m, speed ``v`` m/s, ``v_des`` (IDM) m/s, ``a_max``, ``b_comf`` m/s^2; keyword-only) plus:
 
-    ``lat``: lateral steps (s_start m, length m, delta m; + = left of the path). ``v_des``: desired
-    (IDM) speed, m/s. ``spawn_t``: first time (s) it exists; ``gone_s``: retired past this arc length.
-    ``parked``: never moves.
+    ``lat``: lateral steps (s_start m, length m, delta m; + = left of the path). ``spawn_t``: first time (s)
+    it exists; ``gone_s``: retired past this arc length. ``parked``: never moves.
     """
 
     aid: str
     cls: str
-    path: Path
-    size: np.ndarray
-    s: float = 0.0
-    v: float = 0.0
-    v_des: float = 10.0
-    a_max: float = 2.5
-    b_comf: float = 2.5
     lat_base: float = 0.0
     lat: list = field(default_factory=list)
     spawn_t: float = 0.0
@@ -96,24 +87,6 @@ class Mover:
         integrate(self, acc, dt)
         if self.s >= self.gone_s:
             self.active = False
-
-
-def stop_acc(v: float, gap_m: float, b_comf: float) -> float:
-    """Acceleration (m/s^2, <= 0 or +inf = no constraint) of a constant-deceleration stop ``gap_m`` ahead
-    (0.3 m margin), begun once it needs 0.6 x ``b_comf`` (as the all-way-stop world's line approach)."""
-    need = v * v / (2 * max(gap_m - 0.3, 0.01))
-    if need >= 0.6 * b_comf or gap_m < 0.35:
-        return -need
-    return np.inf
-
-
-def follow_acc(m: Mover, gap_m: float, v_lead: float) -> float:
-    """IDM acceleration of ``m`` behind a leader ``gap_m`` ahead (bumper to bumper) at ``v_lead``."""
-    return idm(m.v, gap_m, m.v - v_lead, m.v_des, m.a_max, m.b_comf)
-
-
-def free_acc(m: Mover) -> float:
-    return idm(m.v, 1e3, 0.0, m.v_des, m.a_max, m.b_comf)
 
 
 @dataclass

@@ -73,10 +73,10 @@ class GeneralWorldConfig:
             raise AdmemoError(f"unknown scene families {bad} (known: {list(FAMILIES)})" if bad else "no families")
         from admemo import checks
         from admemo.limits import MAX_SPEED_MPS
-        from admemo.sim.world import _check_rig
+        from admemo.sim.camera import check_rig
         checks.unit_range(self, "cruise_mps", 0.0, MAX_SPEED_MPS, strict_lo=True)
         checks.unit_range(self, "keyframes", 2, 200)  # the VQA frame follows the last; a clip of 200 is 80 s
-        _check_rig(self)
+        check_rig(self)
 
 
 def simulate(seed: int, cfg: GeneralWorldConfig | None = None, family: str | None = None) -> Scenario:

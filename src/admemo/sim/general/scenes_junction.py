@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from admemo.sim.general.agents import GREEN, RED, YELLOW, Light, Mover, cycle, follow_acc, free_acc, sample_size, stop_acc
+from admemo.sim.dynamics import stop_acc
+from admemo.sim.general.agents import GREEN, RED, YELLOW, Light, Mover, cycle, sample_size
 from admemo.sim.general.road import junction
 from admemo.sim.general.scenes_road import EGO_LWH
 from admemo.sim.general.world import Scene, SceneSkip
@@ -56,8 +57,8 @@ class JunctionScene(Scene):
         self.reaction = float(rng.uniform(0.4, 1.0))
 
     def _mover(self, aid, cls, a, man, s, v, size=None) -> Mover:
-        m = Mover(aid, cls, self.lane[f"a{a}_{man}"], sample_size(self.rng, cls) if size is None else size, s=s, v=v,
-                  v_des=v, gone_s=self.lane[f"a{a}_{man}"].length - 3.0)
+        m = Mover(aid, cls, path=self.lane[f"a{a}_{man}"], size_lwh=sample_size(self.rng, cls) if size is None else size,
+                  s=s, v=v, v_des=v, gone_s=self.lane[f"a{a}_{man}"].length - 3.0)
         self.approach[id(m)], self.maneuver[id(m)] = a, man
         return m
 
@@ -76,7 +77,7 @@ class JunctionScene(Scene):
 
     # -- longitudinal rules ---------------------------------------------------------------------
     def front(self, m) -> float:
-        return m.s + m.size[0] / 2
+        return m.s + m.size_lwh[0] / 2
 
     def approach_leader(self, m):
         best = None
@@ -86,7 +87,7 @@ class JunctionScene(Scene):
             same = u.path is m.path or (self.approach[id(u)] == self.approach[id(m)] and u.s < u.path.s_box_in
                                         and m.s < m.path.s_box_in)
             if same:
-                gap = (u.s - u.size[0] / 2) - self.front(m)
+                gap = (u.s - u.size_lwh[0] / 2) - self.front(m)
                 if best is None or gap < best[0]:
                     best = (gap, u.v)
         return best
@@ -116,10 +117,10 @@ class JunctionScene(Scene):
         return np.inf
 
     def vehicle_acc(self, m, t) -> float:
-        acc = min(free_acc(m), self.curve_acc(m), self.light_acc(m, t))
+        acc = min(m.free_acc(), self.curve_acc(m), self.light_acc(m, t))
         lead = self.approach_leader(m)
         if lead is not None:
-            acc = min(acc, follow_acc(m, *lead))
+            acc = min(acc, m.follow_acc(*lead))
         return acc
 
     def other_acc(self, m, t):
@@ -147,7 +148,7 @@ class SignalChange(JunctionScene):
         e = self.ego
         self.variant = str(rng.choice(["turns_red", "turns_green"], p=[0.55, 0.45]))
         d0 = self.v0 * float(rng.uniform(4.0, 6.0))  # distance of the ego's front to the line at t = 0
-        e.s = e.path.s_line - d0 - e.size[0] / 2
+        e.s = e.path.s_line - d0 - e.size_lwh[0] / 2
         if self.variant == "turns_red":
             b_y = float(rng.uniform(1.5, 2.6))
             t_y = (d0 - self.v0 ** 2 / (2 * b_y) - 0.3) / self.v0
@@ -205,14 +206,14 @@ class UnprotectedLeft(JunctionScene):
         self.s_yield = float(se[np.argmax(close_e)]) - 0.5  # the ego's front stops here until it accepts a gap
         self.s_on_in, self.s_on_out = float(so[::4][close_o][0]), float(so[::4][close_o][-1])
         d0 = self.v0 * float(rng.uniform(1.5, 2.5))
-        e.s = e.path.s_line - d0 - e.size[0] / 2
+        e.s = e.path.s_line - d0 - e.size_lwh[0] / 2
         self.t_gap = float(rng.uniform(4.0, 5.0))
         t_yield = (self.s_yield - self.front(e)) / (0.6 * self.v0) + 1.0
         t_arr = t_yield + float(rng.uniform(-0.5, 1.5))
         for _ in range(1 + int(rng.choice(3, p=[0.45, 0.35, 0.2]))):
             v = float(rng.uniform(9.0, 12.5))
             m = self.add("car", 2, "straight", 0.0, v)
-            s0 = self.s_on_in - m.size[0] / 2 - v * t_arr
+            s0 = self.s_on_in - m.size_lwh[0] / 2 - v * t_arr
             if s0 < 0:
                 m.spawn_t, m.active = -s0 / v, False
             m.s = max(0.0, s0)
@@ -225,8 +226,8 @@ class UnprotectedLeft(JunctionScene):
         for m in self.others:
             if self.maneuver[id(m)] != "straight" or self.approach[id(m)] != 2:
                 continue
-            if (m.active or m.spawn_t < self.t + 8) and m.s - m.size[0] / 2 < self.s_on_out:
-                t_arr = (self.s_on_in - (m.s + m.size[0] / 2)) / max(m.v, 0.1) + (0 if m.active else m.spawn_t - self.t)
+            if (m.active or m.spawn_t < self.t + 8) and m.s - m.size_lwh[0] / 2 < self.s_on_out:
+                t_arr = (self.s_on_in - (m.s + m.size_lwh[0] / 2)) / max(m.v, 0.1) + (0 if m.active else m.spawn_t - self.t)
                 if t_arr < self.t_gap:
                     out.append(m)
         return out
@@ -245,7 +246,7 @@ class UnprotectedLeft(JunctionScene):
                 self.committed = True
                 self.event("ego_turns", max(self.blockers) if self.blockers else "", after=sorted(self.blockers))
         for m in self.others:
-            if m.aid in self.blockers and m.s - m.size[0] / 2 > self.s_on_out and not self.first("oncoming_passes", m.aid):
+            if m.aid in self.blockers and m.s - m.size_lwh[0] / 2 > self.s_on_out and not self.first("oncoming_passes", m.aid):
                 self.event("oncoming_passes", m.aid)
         return acc
 

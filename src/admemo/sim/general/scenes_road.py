@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from admemo.sim.general.agents import Mover, follow_acc, free_acc, sample_size, stop_acc
+from admemo.sim.dynamics import stop_acc
+from admemo.sim.general.agents import Mover, sample_size
 from admemo.sim.general.road import X0, line_path, straight_road
 from admemo.sim.general.world import Scene, SceneSkip
 
@@ -32,7 +33,7 @@ class RoadScene(Scene):
         self.map = straight_road(w, self.n_same, crosswalk_x)
         self.lane = {k: ln.path for k, ln in self.map.lanes.items()}
         self.v0 = float(rng.uniform(*cfg.cruise_mps))
-        self.ego = Mover("ego", "car", self.lane["ego"], EGO_LWH.copy(), s=-X0, v=self.v0, v_des=self.v0,
+        self.ego = Mover("ego", "car", path=self.lane["ego"], size_lwh=EGO_LWH.copy(), s=-X0, v=self.v0, v_des=self.v0,
                          a_max=float(rng.uniform(1.8, 2.6)), b_comf=float(rng.uniform(2.0, 3.0)))
         self.ego_lane = "ego"
         self.n_id = {}
@@ -45,7 +46,7 @@ class RoadScene(Scene):
     def add(self, cls: str, lane: str, x: float, v: float = 0.0, **kw) -> Mover:
         path = self.lane[lane]
         s = (x - X0) if lane != "oncoming" else (path.length - (x - X0))
-        m = Mover(self.new_id(cls), cls, path, sample_size(self.rng, cls), s=s, v=v, v_des=kw.pop("v_des", v), **kw)
+        m = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(self.rng, cls), s=s, v=v, v_des=kw.pop("v_des", v), **kw)
         self.others.append(m)
         return m
 
@@ -65,7 +66,7 @@ class RoadScene(Scene):
             y = y_sw if side < 0 else self.n_same * self.w + self.w / 2 + 1.5
             d = 1 if rng.random() < 0.5 else -1
             p = line_path((x, y), (x + d * 60, y))
-            self.others.append(Mover(self.new_id("pedestrian"), "pedestrian", p, sample_size(rng, "pedestrian"),
+            self.others.append(Mover(self.new_id("pedestrian"), "pedestrian", path=p, size_lwh=sample_size(rng, "pedestrian"),
                                      v=float(rng.uniform(1.0, 1.5)), v_des=float(rng.uniform(1.0, 1.5)),
                                      gone_s=p.length - 1))
 
@@ -82,17 +83,17 @@ class RoadScene(Scene):
             if p[0] <= ex or p[0] - ex > 120 or (m.path is self.lane["oncoming"] and not m.parked):
                 continue
             y_plan = e.offset(e.s + (p[0] - ex))[0]
-            if abs(p[1] - y_plan) < (EGO_LWH[1] + m.size[1]) / 2 + margin:
-                gap = (p[0] - m.size[0] / 2) - (ex + EGO_LWH[0] / 2)
+            if abs(p[1] - y_plan) < (EGO_LWH[1] + m.size_lwh[1]) / 2 + margin:
+                gap = (p[0] - m.size_lwh[0] / 2) - (ex + EGO_LWH[0] / 2)
                 if best is None or gap < best[0]:
                     best = (gap, m.v)
         return best
 
     def ego_follow(self) -> float:
-        acc = free_acc(self.ego)
+        acc = self.ego.free_acc()
         lead = self.corridor_leader()
         if lead is not None:
-            acc = min(acc, follow_acc(self.ego, *lead))
+            acc = min(acc, self.ego.follow_acc(*lead))
         return acc
 
     def ego_acc(self, t: float) -> float:
@@ -106,9 +107,9 @@ class RoadScene(Scene):
         d = c - cam
         if np.hypot(*d) > max_m or abs(np.arctan2(d[1], d[0])) > np.radians(130):
             return False
-        occ = [(o.xy(), o.size[0] / 2, o.size[1] / 2) for o in self.others
-               if o is not m and o.active and o.size[2] >= 1.4 and o.cls != "pedestrian"]
-        hl, hw = m.size[0] / 2, m.size[1] / 2
+        occ = [(o.xy(), o.size_lwh[0] / 2, o.size_lwh[1] / 2) for o in self.others
+               if o is not m and o.active and o.size_lwh[2] >= 1.4 and o.cls != "pedestrian"]
+        hl, hw = m.size_lwh[0] / 2, m.size_lwh[1] / 2
         for p in (c + [hl, hw], c + [hl, -hw], c + [-hl, hw], c + [-hl, -hw]):
             if not any(_segment_hits_box(cam, p, *o) for o in occ):
                 return True
@@ -153,7 +154,7 @@ class LeadBrake(RoadScene):
         if m is not self.lead:
             return super().other_acc(m, t)
         if t < self.t_brake:
-            return free_acc(m)
+            return m.free_acc()
         if self.t_low is None:
             if not self.first("lead_brakes"):
                 self.event("lead_brakes", m.aid, decel_mps2=round(self.decel, 2))
@@ -164,7 +165,7 @@ class LeadBrake(RoadScene):
             return -min(self.decel, (m.v - self.v_low) / 0.1)
         if t < self.t_low + self.hold:
             return 0.0
-        return free_acc(m)
+        return m.free_acc()
 
     def check(self):
         e = self.first("lead_brakes")
@@ -191,7 +192,7 @@ class CutIn(RoadScene):
     def other_acc(self, m, t):
         if m is self.car:
             e = self.ego
-            if not m.lat and (m.xy()[0] - m.size[0] / 2) - (e.xy()[0] + EGO_LWH[0] / 2) >= self.trigger_gap:
+            if not m.lat and (m.xy()[0] - m.size_lwh[0] / 2) - (e.xy()[0] + EGO_LWH[0] / 2) >= self.trigger_gap:
                 m.lat.append((m.s, max(8.0, m.v * self.dur), -self.w))
                 self.event("cut_in_starts", m.aid)
             if m.lat and not self.first("cut_in_enters_ego_lane") and abs(m.xy()[1]) < self.w / 2:
@@ -218,10 +219,10 @@ class ParkedNudge(RoadScene):
         x_o = float(self.v0 * rng.uniform(3.0, 5.0) + 20.0)
         self.obs = self.add(cls, "parking", x_o, parked=True)
         protrude = float(rng.uniform(0.4, 1.0))
-        self.obs.lat_base = (-w / 2 + protrude - self.obs.size[1] / 2) - (-w / 2 - 1.25)
+        self.obs.lat_base = (-w / 2 + protrude - self.obs.size_lwh[1] / 2) - (-w / 2 - 1.25)
         obs_left = -w / 2 + protrude
         self.d = obs_left + float(rng.uniform(0.5, 0.8)) + EGO_LWH[1] / 2
-        L = self.obs.size[0]
+        L = self.obs.size_lwh[0]
         self.x_rear, self.x_front = x_o - L / 2, x_o + L / 2
         s_rear = self.x_rear - X0 - EGO_LWH[0] / 2
         self.ego.lat = [(s_rear - 16.0, 13.0, self.d), (self.x_front - X0 + EGO_LWH[0] / 2 + 2.0, 12.0, -self.d)]
@@ -248,7 +249,7 @@ class ParkedNudge(RoadScene):
             blocked = False
             for m in self.others:
                 if m.active and m.path is self.lane["oncoming"] and not m.parked:
-                    mx, hl = m.xy()[0], m.size[0] / 2  # it is in [x_rear - 5, x_front + 6] while the ego passes?
+                    mx, hl = m.xy()[0], m.size_lwh[0] / 2  # it is in [x_rear - 5, x_front + 6] while the ego passes?
                     if mx + hl > self.x_rear - 5 and (mx - hl - self.x_front - 6) / max(m.v, 0.1) < t_clear:
                         blocked = True
             if blocked:
@@ -282,7 +283,7 @@ class BlindSpotLaneChange(RoadScene):
         v_slow = float(rng.uniform(1.5, 4.0))
         self.slow = self.add(cls, "ego", 0.0, v_slow)
         gap = max(25.0, 3.0 * self.v0) + (self.v0 - v_slow) * float(rng.uniform(1.5, 2.5))
-        self.slow.s += gap + EGO_LWH[0] / 2 + self.slow.size[0] / 2
+        self.slow.s += gap + EGO_LWH[0] / 2 + self.slow.size_lwh[0] / 2
         self.b = self.add("car", "left", float(rng.uniform(0.0, 3.0)), self.v0 - float(rng.uniform(2.5, 3.5)))
         self.b_hold = None  # time the blind-spot car started matching the ego
         self.t_release = None
@@ -298,19 +299,19 @@ class BlindSpotLaneChange(RoadScene):
             return super().other_acc(m, t)
         if self.t_release is not None and t >= self.t_release:
             m.v_des, m.a_max = max(self.v0, self.ego.v + 5.0), 3.0
-            return free_acc(m)
+            return m.free_acc()
         if self.b_hold is None and self.in_blind_spot():
             self.b_hold = t
             self.event("blind_spot_occupied", m.aid)
         if self.b_hold is not None:  # keep station ~5.5 m behind the ego
             dx = self.b.xy()[0] - self.ego.xy()[0]
             return float(np.clip(0.8 * (self.ego.v - m.v) + 0.4 * (-5.5 - dx), -4.0, 2.0))
-        return free_acc(m)
+        return m.free_acc()
 
     def ego_acc(self, t):
         e, b = self.ego, self.b
         ex = e.xy()[0]
-        lead = self.slow.xy()[0] - self.slow.size[0] / 2 - (ex + EGO_LWH[0] / 2)
+        lead = self.slow.xy()[0] - self.slow.size_lwh[0] / 2 - (ex + EGO_LWH[0] / 2)
         if not self.want and lead < max(25.0, e.v * 3.0):
             self.want = True
             self.event("ego_wants_lane_change", b.aid)
@@ -318,8 +319,8 @@ class BlindSpotLaneChange(RoadScene):
             self.t_release = t + float(self.rng.uniform(0.5, 1.5))
         if self.want and not e.lat:
             bx = b.xy()[0]
-            ahead = (bx - b.size[0] / 2) - (ex + EGO_LWH[0] / 2) > 4.0 + 0.3 * e.v
-            behind = (bx + b.size[0] / 2) < ex - EGO_LWH[0] / 2 - max(6.0, 3.0 * (b.v - e.v) + 5.0)
+            ahead = (bx - b.size_lwh[0] / 2) - (ex + EGO_LWH[0] / 2) > 4.0 + 0.3 * e.v
+            behind = (bx + b.size_lwh[0] / 2) < ex - EGO_LWH[0] / 2 - max(6.0, 3.0 * (b.v - e.v) + 5.0)
             if ahead or behind:
                 e.lat.append((e.s, max(20.0, e.v * 3.5), self.w))
                 self.event("lane_change_start", b.aid, blind_spot_clear=True)

@@ -8,7 +8,8 @@ ego keeps what it saw (its memory), so it is already slow when the pedestrian re
 
 from __future__ import annotations
 
-from admemo.sim.general.agents import Mover, free_acc, sample_size, stop_acc
+from admemo.sim.dynamics import stop_acc
+from admemo.sim.general.agents import Mover, sample_size
 from admemo.sim.general.road import line_path
 from admemo.sim.general.scenes_road import EGO_LWH, RoadScene
 from admemo.sim.general.world import SceneSkip
@@ -31,8 +32,8 @@ class CrossingVRU(RoadScene):
         cls = "cyclist" if variant == "cyclist" else "pedestrian"
         if variant == "occluded_ped":
             truck = self.add("truck", "parking", x_cross, parked=True)
-            truck.size[2] = float(rng.uniform(3.3, 3.8))
-            x_cross += truck.size[0] / 2 + float(rng.uniform(0.8, 1.4))
+            truck.size_lwh[2] = float(rng.uniform(3.3, 3.8))
+            x_cross += truck.size_lwh[0] / 2 + float(rng.uniform(0.8, 1.4))
             y0 = y_lo - float(rng.uniform(5.0, 7.0))
         else:
             y0 = y_lo - float(rng.uniform(2.0, 4.0))
@@ -41,7 +42,7 @@ class CrossingVRU(RoadScene):
         t_ego = (x_cross - 0.0) / v0  # when the ego would reach the crossing at cruise
         t_road = t_ego - float(rng.uniform(1.2, 2.8))  # when the VRU reaches the road edge
         spawn = max(0.0, t_road - (y_lo - y0) / speed)
-        self.vru = Mover(self.new_id(cls), cls, path, sample_size(rng, cls), v=speed, v_des=speed, spawn_t=spawn,
+        self.vru = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(rng, cls), v=speed, v_des=speed, spawn_t=spawn,
                          active=spawn <= 0, gone_s=path.length - 0.5)
         self.others.append(self.vru)
         self.x_cross, self.y_lo, self.y_hi = x_cross, y_lo, y_hi
@@ -51,7 +52,7 @@ class CrossingVRU(RoadScene):
 
     def other_acc(self, m, t):
         if m is self.vru:
-            return free_acc(m)
+            return m.free_acc()
         return super().other_acc(m, t)
 
     def ego_acc(self, t):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from admemo.schema.clip import DT_S, FUTURE_STEPS, HISTORY_STEPS, KEYFRAME_STRIDE, AgentTracks, Clip, EgoTrack, Keyframe
-from admemo.sim.general.agents import LIGHT_LWH, Light, Mover, follow_acc, free_acc
+from admemo.sim.general.agents import LIGHT_LWH, Light, Mover
 from admemo.sim.general.road import RoadMap
 
 
@@ -82,10 +82,10 @@ class Scene:
 
     def other_acc(self, m: Mover, t: float) -> float:
         """Default: IDM at the desired speed behind the nearest leader on the same path."""
-        acc = free_acc(m)
+        acc = m.free_acc()
         lead = self.path_leader(m)
         if lead is not None:
-            acc = min(acc, follow_acc(m, *lead))
+            acc = min(acc, m.follow_acc(*lead))
         return acc
 
     def check(self) -> None:
@@ -104,7 +104,7 @@ class Scene:
         for u in movers if movers is not None else [self.ego, *self.others]:
             if u is m or not u.active or u.path is not m.path or u.s <= m.s:
                 continue
-            gap = (u.s - u.size[0] / 2) - (m.s + m.size[0] / 2)
+            gap = (u.s - u.size_lwh[0] / 2) - (m.s + m.size_lwh[0] / 2)
             if best is None or gap < best[0]:
                 best = (gap, u.v)
         return best
@@ -149,7 +149,7 @@ class Scene:
         valid, states = np.zeros((N, n_t), bool), np.zeros((N, n_t), np.int8)
         sizes = []
         for i, m in enumerate(movers):
-            sizes.append(m.size)
+            sizes.append(m.size_lwh)
             if not m.rows:
                 continue
             r = np.array(m.rows)
@@ -158,7 +158,7 @@ class Scene:
             d = r[:, 3]
             xyz[i, kk, 0] = p[:, 0] - d * np.sin(h)
             xyz[i, kk, 1] = p[:, 1] + d * np.cos(h)
-            xyz[i, kk, 2] = m.size[2] / 2
+            xyz[i, kk, 2] = m.size_lwh[2] / 2
             yaw[i, kk] = h + np.arctan(r[:, 4])
             spd[i, kk] = r[:, 2] * np.sqrt(1 + r[:, 4] ** 2)  # ground speed with the lateral slope
             valid[i, kk] = True
