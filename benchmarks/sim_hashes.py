@@ -26,38 +26,43 @@ import sys
 import numpy as np
 
 
-def fingerprint(x, h=None):
-    """Feed ``x`` (dataclasses, arrays, mappings, sequences, scalars) into a sha256, exactly."""
+def fingerprint(x, h=None, decimals: int | None = None):
+    """Feed ``x`` (dataclasses, arrays, mappings, sequences, scalars) into a sha256, exactly; with ``decimals``,
+    floats are rounded to that many decimals first (a pin that survives last-bit differences of libm / SIMD
+    transcendental functions between machines, as tests/sim/test_sim_hashes.py needs)."""
     h = h or hashlib.sha256()
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         h.update(f"<{type(x).__name__}>".encode())
         for f in dataclasses.fields(x):
             h.update(f.name.encode())
-            fingerprint(getattr(x, f.name), h)
+            fingerprint(getattr(x, f.name), h, decimals)
     elif isinstance(x, np.ndarray):
         a = np.ascontiguousarray(x)
+        if decimals is not None and a.dtype.kind == "f":
+            a = np.round(a, decimals) + 0.0  # + 0.0: -0.0 -> 0.0
         h.update(f"nd{a.dtype.str}{a.shape}".encode())
         h.update(a.tobytes() if a.dtype != object else repr(a.tolist()).encode())
     elif isinstance(x, dict):
         h.update(b"{")
         for k in sorted(x, key=str):
             h.update(repr(k).encode())
-            fingerprint(x[k], h)
+            fingerprint(x[k], h, decimals)
         h.update(b"}")
     elif isinstance(x, (list, tuple)):
         h.update(f"[{len(x)}".encode())
         for v in x:
-            fingerprint(v, h)
+            fingerprint(v, h, decimals)
         h.update(b"]")
     elif isinstance(x, (float, np.floating)):
-        h.update(("f" + repr(float(x))).encode())
+        x = float(x) if decimals is None else round(float(x), decimals) + 0.0
+        h.update(("f" + repr(x)).encode())
     else:
         h.update((type(x).__name__ + repr(x)).encode())
     return h
 
 
-def digest(x) -> str:
-    return fingerprint(x).hexdigest()
+def digest(x, decimals: int | None = None) -> str:
+    return fingerprint(x, decimals=decimals).hexdigest()
 
 
 def allway_items(n: int) -> dict[str, str]:

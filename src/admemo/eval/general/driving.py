@@ -6,8 +6,9 @@ Baselines (every keyframe of every clip, one prediction each, ego frame at t0, 6
 * **constant velocity** (:func:`constant_velocity`): straight ahead at the speed at t0;
 * **IDM along the lane** (:func:`idm_along_lane`): the ego follows the centre line of the lane it is in at t0
   (``clip.meta["map"]``; its offset from the line held), IDM (:func:`admemo.sim.dynamics.idm`, the worlds' own
-  law; integrated as :func:`admemo.sim.dynamics.integrate` without its snap to rest) behind the nearest road user ahead on that lane as the frame at t0 shows it (position and speed from
-  the tracks at t0 - 0.1 s and t0, then constant speed) and in front of a red or yellow light's stop line. Desired
+  law; stepped as :func:`admemo.sim.dynamics.integrate` but without its snap to rest) behind the nearest road
+  user ahead on that lane as the frame at t0 shows it (position and speed from the tracks at t0 - 0.1 s and t0,
+  then constant speed) and in front of a red or yellow light's stop line. Desired
   speed: the highest speed the ego drove up to t0, at least :data:`V_MIN` (the world's slowest cruise speed).
   It uses the present only, as a driver without memory could; no lane change, no nudge, no waiting for gaps.
 

@@ -57,8 +57,9 @@ class JunctionScene(Scene):
         self.reaction = float(rng.uniform(0.4, 1.0))
 
     def _mover(self, aid, cls, a, man, s, v, size=None) -> Mover:
-        m = Mover(aid, cls, path=self.lane[f"a{a}_{man}"], size_lwh=sample_size(self.rng, cls) if size is None else size,
-                  s=s, v=v, v_des=v, gone_s=self.lane[f"a{a}_{man}"].length - 3.0)
+        path = self.lane[f"a{a}_{man}"]
+        m = Mover(aid, cls, path=path, size_lwh=sample_size(self.rng, cls) if size is None else size, s=s, v=v,
+                  v_des=v, gone_s=path.length - 3.0)
         self.approach[id(m)], self.maneuver[id(m)] = a, man
         return m
 

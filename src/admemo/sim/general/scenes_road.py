@@ -46,7 +46,8 @@ class RoadScene(Scene):
     def add(self, cls: str, lane: str, x: float, v: float = 0.0, **kw) -> Mover:
         path = self.lane[lane]
         s = (x - X0) if lane != "oncoming" else (path.length - (x - X0))
-        m = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(self.rng, cls), s=s, v=v, v_des=kw.pop("v_des", v), **kw)
+        m = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(self.rng, cls), s=s, v=v,
+                  v_des=kw.pop("v_des", v), **kw)
         self.others.append(m)
         return m
 
@@ -66,8 +67,8 @@ class RoadScene(Scene):
             y = y_sw if side < 0 else self.n_same * self.w + self.w / 2 + 1.5
             d = 1 if rng.random() < 0.5 else -1
             p = line_path((x, y), (x + d * 60, y))
-            self.others.append(Mover(self.new_id("pedestrian"), "pedestrian", path=p, size_lwh=sample_size(rng, "pedestrian"),
-                                     v=float(rng.uniform(1.0, 1.5)), v_des=float(rng.uniform(1.0, 1.5)),
+            self.others.append(Mover(self.new_id("pedestrian"), "pedestrian", path=p,
+                                     size_lwh=sample_size(rng, "pedestrian"), v=float(rng.uniform(1.0, 1.5)), v_des=float(rng.uniform(1.0, 1.5)),
                                      gone_s=p.length - 1))
 
     # -- ego corridor ---------------------------------------------------------------------------

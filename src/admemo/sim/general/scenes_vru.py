@@ -42,8 +42,8 @@ class CrossingVRU(RoadScene):
         t_ego = (x_cross - 0.0) / v0  # when the ego would reach the crossing at cruise
         t_road = t_ego - float(rng.uniform(1.2, 2.8))  # when the VRU reaches the road edge
         spawn = max(0.0, t_road - (y_lo - y0) / speed)
-        self.vru = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(rng, cls), v=speed, v_des=speed, spawn_t=spawn,
-                         active=spawn <= 0, gone_s=path.length - 0.5)
+        self.vru = Mover(self.new_id(cls), cls, path=path, size_lwh=sample_size(rng, cls), v=speed, v_des=speed,
+                         spawn_t=spawn, active=spawn <= 0, gone_s=path.length - 0.5)
         self.others.append(self.vru)
         self.x_cross, self.y_lo, self.y_hi = x_cross, y_lo, y_hi
         self.memory = None  # (t last seen, y last seen) of the VRU
