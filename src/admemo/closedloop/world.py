@@ -1,7 +1,7 @@
 """The all-way-stop world with the ego driven from outside (closed loop), at 10 Hz.
 
 The scenario of a seed is replayed from its first simulation step with the simulator's own logic
-(:func:`admemo.sim.world.setup` / ``activate`` / ``_step``), the ego included, so that at the hand-over
+(:func:`admemo.sim.world.setup` / ``activate`` / ``step_vehicles``), the ego included, so that at the hand-over
 (the clip's first keyframe) every vehicle is exactly where the logged clip has it. From then on the
 ego is ``external``: its pose comes from the agent, and the simulator sees it through the same
 state the other drivers read:
@@ -24,7 +24,7 @@ import numpy as np
 
 from admemo.closedloop.metrics import STOP_SPEED_MPS, in_zone, stop_zone
 from admemo.schema.clip import DT_S
-from admemo.sim.world import Scenario, WorldConfig, _step, activate, setup
+from admemo.sim.world import Scenario, WorldConfig, activate, setup, step_vehicles
 
 
 class ClosedLoopWorld:
@@ -60,7 +60,7 @@ class ClosedLoopWorld:
             if self.k >= 0:
                 self._record()
             if step < k0 + handover:
-                _step(self.vehicles, step * DT_S, cfg, DT_S, self.conflicts)
+                step_vehicles(self.vehicles, step * DT_S, cfg, DT_S, self.conflicts)
                 self.k += 1
         p, h = self.ego.path.pose(self.ego.s)
         self.ego_state = [np.asarray(p, float), float(h), float(self.ego.v)]
@@ -101,7 +101,7 @@ class ClosedLoopWorld:
         takes its new pose (world frame, m, rad, m/s)."""
         if self.reactive:
             self._sync_ego()
-            _step(self.vehicles, self.k * DT_S, self.cfg, DT_S, self.conflicts)
+            step_vehicles(self.vehicles, self.k * DT_S, self.cfg, DT_S, self.conflicts)
         self.k += 1
         self.ego_state = [np.asarray(ego_xy, float), float(ego_yaw), float(ego_speed)]
         if self.reactive:

@@ -17,6 +17,11 @@ the ego departs (and >= 0.8 s after the last asked arrival). docs/allway.md has 
 
 Output: :class:`Scenario` with 10 Hz tracks of every vehicle; :func:`scenario_to_clip` turns
 it into a :class:`~admemo.schema.Clip` without labels (the curation adds them from tracks).
+
+A :class:`Vehicle` is a :class:`admemo.sim.dynamics.PathState` (the state along its lane path); IDM, the
+line stop and the integrator are :mod:`admemo.sim.dynamics`'s, shared with the general world
+(:mod:`admemo.sim.general`). This module holds the all-way rules: the scenario design, right of way,
+:func:`setup` / :func:`activate` / :func:`step_vehicles` (the closed-loop world replays with them).
 """
 
 from __future__ import annotations
@@ -121,7 +126,7 @@ class Vehicle(PathState):
     stop_t: float | None = None  # first slowed to <= 0.3 m/s before its line (the curation's arrival)
     active: bool = False
     rows: list = field(default_factory=list)  # (t_index, arc length s m, speed m/s)
-    external: bool = False  # driven from outside (closed loop): _step leaves its s, v, arrived_t, cleared alone
+    external: bool = False  # driven from outside (closed loop): step_vehicles leaves s, v, arrived_t, cleared alone
 
 
 @dataclass(frozen=True)
@@ -218,7 +223,10 @@ def _blocks(holder: Vehicle, cand: Vehicle, cache: dict) -> bool:
     return s_clear is not None and holder.s < s_clear + 1.0
 
 
-def _step(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, conflicts: dict) -> None:
+def step_vehicles(vehicles: list[Vehicle], t: float, cfg: WorldConfig, dt: float, conflicts: dict) -> None:
+    """One step of ``dt`` s from time ``t`` s: right of way, then each active (not external) vehicle's IDM /
+    stop-line acceleration, integrated (:func:`admemo.sim.dynamics.integrate`), and its stop / arrival /
+    cleared state. ``conflicts``: the scenario's cache of conflict zones (an empty dict at the start)."""
     act = [v for v in vehicles if v.active]
     # --- right of way: FCFS by arrival, ties (<= tie_s) yield to the right; one vehicle in the box at a time
     holders = [v for v in act if v.granted_t is not None and not v.cleared]
@@ -298,7 +306,7 @@ def simulate(seed: int, cfg: WorldConfig | None = None) -> Scenario:
                 v.rows.append((k, v.s, v.v))  # poses are looked up once per vehicle after the run
         if end_index is not None and k >= end_index + FUTURE_STEPS + 1:
             break
-        _step(vehicles, t, cfg, DT_S, conflicts)
+        step_vehicles(vehicles, t, cfg, DT_S, conflicts)
     else:
         raise RuntimeError(f"seed {seed}: scenario did not finish in {cfg.max_sim_s} s (deadlock?)")
     # the clip starts 2.5-4 s before the first arrival of the ego or an asked vehicle (earlier: burn-in)
