@@ -63,6 +63,27 @@ def test_text_answerer_sees_no_image(tiny_model_factory):
     assert isinstance(out, Answer) and (out.letter is None) == (out.error is not None)
 
 
+
+def test_text_answerer_scores_replies_as_eval_does(tiny_model_factory, monkeypatch):
+    """Hand-made replies: a decision-graph answer counts the option it restates word for word (its letter aside, as
+    ``admemo eval`` scores it); an all-way answer counts its letter; a reply with neither is an error."""
+    from types import SimpleNamespace
+    m = tiny_model_factory()
+    graph_q = "What links the scene 2.4 seconds ago with the situation 0.8 seconds ago?"
+    graph_opts = ("car ahead brakes; later, car ahead is stopped", "car ahead leads the ego; later, car ahead brakes",
+                  "car ahead leads the ego; later, car ahead is stopped")
+    allway_opts = ("left car arrives earlier", "ego arrives earlier", "within 0.5 s")
+    replies = iter(["<|answer_start|> so: car ahead leads the ego; later, car ahead brakes (B). Answer: A <|answer_end|>",
+                    "<|answer_start|> so: ego arrives earlier. Answer: A <|answer_end|>",
+                    "<|answer_start|> no idea <|answer_end|>"])
+    monkeypatch.setattr(m, "generate", lambda prompts, *a, **k: [SimpleNamespace(text=next(replies)) for _ in prompts])
+    a = TextAnswerer(m, max_new_tokens=4)
+    got = a.answer_many([(None, ["car ahead brakes"], graph_q, graph_opts), (None, None, "Who first?", allway_opts),
+                         (None, None, "Who first?", allway_opts)], batch=1)
+    assert (got[0].letter, got[0].text, got[0].error) == ("B", graph_opts[1], None)  # the restated option, not "A"
+    assert (got[1].letter, got[1].text) == ("A", allway_opts[0])  # the all-way world: the letter
+    assert got[2].letter is None and "no parseable answer" in got[2].error
+
 def test_hf_answerer_on_a_tiny_random_qwen2vl(tmp_path):
     pytest.importorskip("transformers")
     from tests.models.test_hf import tiny_qwen2vl

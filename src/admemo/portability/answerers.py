@@ -139,7 +139,9 @@ class TextAnswerer(Answerer):
 
     policy: a loaded admemo model (e.g. ``load_policy(dir)``); its ``agent_spec`` gives the prompt
     format (default: the spec for its bins). With memory None the prompt has no memory block
-    (mode ``none``); otherwise the last ``window`` entries (mode ``ours``)."""
+    (mode ``none``); otherwise the last ``window`` entries (mode ``ours``). A reply is scored as ``admemo eval``
+    scores it (:func:`admemo.agent.prompts.answer_choice`): a decision-graph answer by the option it restates word for
+    word, else by its letter; an all-way answer by its letter."""
 
     name = "text"
 
@@ -166,6 +168,7 @@ class TextAnswerer(Answerer):
     def answer_many(self, items: list[tuple], batch: int = 32) -> list[Answer]:
         """Batched generation (frames are ignored)."""
         from admemo.agent.grammar import ANS_END, parse_answer
+        from admemo.agent.prompts import answer_choice
         if any(it[3] is None for it in items):
             raise ValueError("the text answerer answers multiple-choice questions only (options=None given)")
         out: list[Answer] = []
@@ -173,10 +176,13 @@ class TextAnswerer(Answerer):
             chunk = items[b:b + batch]
             gens = self.policy.generate([self.prompt(m, q, o) for _, m, q, o in chunk], self.temperature, 1.0,
                                         self.max_new, (ANS_END,), self.gen)
-            for (_, _, _, options), g in zip(chunk, gens):
-                p = parse_answer(g.text, len(options))
-                out.append(Answer(p.answer, options[ord(p.answer) - 65] if p.answer else "", g.text,
-                                  None if p.answer else f"no parseable answer (status {p.status.get('answer')})"))
+            for (_, _, question, options), g in zip(chunk, gens):
+                i = answer_choice(g.text, question, options).chosen
+                if i >= 0:
+                    out.append(Answer(MCQ.letter(i), options[i], g.text))
+                else:
+                    p = parse_answer(g.text, len(options))
+                    out.append(Answer(None, "", g.text, f"no parseable answer (status {p.status.get('answer')})"))
         return out
 
 
