@@ -226,14 +226,16 @@ def horizon_stages(run: AllwayRun) -> dict:
 
 
 def portability_stage(run: AllwayRun) -> dict:
-    """Is AD-Memo's memory useful to another model? (docs/portability.md)"""
+    """Is AD-Memo's memory useful to another model? (docs/portability.md) The answerer: the text-pretrained model,
+    frozen, where the preset pretrains one (it never saw a clip's memory); else one trained from the SFT rows' init."""
     p = run.p
     if p.portability is None:
         return {}
     from admemo.portability.experiment import PortabilityConfig
+    answerer = {"text_model": run.out / "text" / "model"} if p.pretrain is not None else run.init
     return {"portability": Stage(["rl_ours_dacapo"], lambda: PortabilityConfig(
         data=run.data, out=run.out / "portability", window=p.window, memory_model=run.out / "rl_ours_dacapo" / "model",
-        seed=run.seed, split=run.split, **{**run.init, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
+        seed=run.seed, split=run.split, **{**answerer, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
 
 
 def closed_loop_stage(run: AllwayRun) -> dict:

@@ -52,7 +52,8 @@ class Preset:
     """Closed-loop stage (ClosedLoopConfig fields shared by its rows, e.g. max_clips); None: not run."""
     portability: Portability | None = None
     """PortabilityConfig overrides of the Table 4 analogue (a text-only answerer with / without the memory that
-    AD-Memo (Ours) writes; starts from the text-pretrained model when there is one); None: not run."""
+    AD-Memo (Ours) writes: the text-pretrained model, frozen, when there is one, else one trained from the SFT rows'
+    init); None: not run."""
     modes: tuple[str, ...] = ("none", "cot", "ours")
     """Memory modes trained, each with its SFT rows, its Da Capo row and (cot, ours) its memory-horizon sweep. The
     claims C1-C3 need none and ours; quick leaves the CoT-as-memory rows out (``modes=("none", "ours")``) to stay
@@ -121,7 +122,8 @@ PRESETS: dict[str, Preset] = {
     # from a fresh clone, docs/experiments/2026-12-17-standard-preset.md) memory drove worse. The Table 2 ablations
     # are left out (rl_ablations=False; from a fresh clone: 74.2 min with them, 46.1 min without on faster cores,
     # the same Table 1 rows; docs/experiments/2026-12-21-standard-reproduction.md):
-    # --rl-ablations True --rl-seeds 1 2 adds them to the finished run.
+    # --rl-ablations True --rl-seeds 1 2 adds them to the finished run. Portability's answerer is the text model,
+    # frozen (no answerer training; its "no memory" is an empty memory block, the only prompt it knows).
     "standard": Preset(clips=300, tiny=True, sft=SFT(epochs=6.0, tiny=TINY_MODEL, text_vqa=8, micro_batches=4, c1=1.0,
                                            response_order="cot-traj-mem"),
                        rl=RL(steps=10, clips_per_step=6, k=6),
@@ -129,7 +131,7 @@ PRESETS: dict[str, Preset] = {
                        horizons=(2, 8, 20, 30), horizon_clips=20, window=30,
                        pretrain=Pretrain(steps=1500, curriculum=0.5, memory_writing=0.5), perception=SFT(epochs=10.0),
                        learnability=Learnability(steps=300, eval_clips=60),
-                       closed_loop=ClosedLoop(max_clips=20, bootstrap=1000), portability=Portability(train_steps=70, lr=7e-4),
+                       closed_loop=ClosedLoop(max_clips=20, bootstrap=1000), portability=Portability(no_memory="empty_block"),
                        memory_use=True, rl_ablations=False, compute_matched=True),
     "full": Preset(clips=3000, sft=SFT(epochs=2.0), rl=RL(steps=100, clips_per_step=12, k=12),
                    eval=Eval(rollouts=6, clips_per_batch=32, max_new_tokens=64, bootstrap=1000),
