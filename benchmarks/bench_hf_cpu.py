@@ -36,6 +36,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("runs/bench_hf_cpu"))
     ap.add_argument("--data", type=Path)
     a = ap.parse_args()
+    from admemo import blocks
     from admemo.data.allway import BuildConfig, build
     from admemo.distributed.config import ParallelConfig
     from admemo.schema import read_clips
@@ -56,13 +57,13 @@ def main():
     cam = clips[0].cameras[0].name
     dist = ParallelConfig(grad_checkpointing=True)
     t = time.perf_counter()
-    sft = train_sft(SFTConfig(init=a.out / "init", backend="hf", data=data, out=a.out / "sft", batch_size=2, max_steps=2,
-                              warmup_steps=1, window=4, cameras=(cam,), frames_per_camera=(1,), lr_lm=1e-5, lr_vision=1e-6,
+    sft = train_sft(blocks.build(SFTConfig, init=a.out / "init", backend="hf", data=data, out=a.out / "sft", batch_size=2, max_steps=2,
+                              warmup_steps=1, window=4, cameras=(cam,), frames_per_camera=(1,), lr=1e-5, lr_vision=1e-6,
                               save_every=1000, dist=dist))
     t_sft = time.perf_counter() - t
     shutil.rmtree(a.out / "sft" / "checkpoint", ignore_errors=True)  # 6 GB of optimizer state, not needed here
     t = time.perf_counter()
-    train_rl(RLConfig(init=sft, data=data, out=a.out / "rl", steps=1, clips_per_step=1, k=2, max_new_tokens=12, accum_rows=8,
+    train_rl(blocks.build(RLConfig, init=sft, data=data, out=a.out / "rl", steps=1, clips_per_step=1, k=2, max_new_tokens=12, accum_rows=8,
                       micro_batch=4, window=4, lr=1e-6, sampling_seeds="per_request", save_every=1000, dist=dist))
     t_rl = time.perf_counter() - t
     s, r = rows(a.out / "sft"), rows(a.out / "rl")

@@ -7,6 +7,11 @@ dependencies, order) and, per stage, the arguments it passes to train_sft / trai
 the data builds / the learnability, portability and closed-loop runs (each replaced by a recorder that stops the
 stage). Paths under SCRATCH_DIR read ``OUT``. Runs on the code before the move to ``admemo.reproduce`` too
 (``PYTHONPATH=<checkout>/src``), so two outputs can be compared for equality.
+
+Configs are recorded resolved and flattened to their leaf field names: the fields of a config block
+(:mod:`admemo.blocks`: ``optim``, ``sampling``, ``io``, ...) stand beside the config's own fields, and a field
+renamed when it moved into a block is written under its new name (``RENAMED``), so a record made before the
+blocks and one made after compare equal when the values are the same.
 """
 import dataclasses, json, sys
 from pathlib import Path
@@ -30,6 +35,26 @@ from admemo.training.learnability import LearnabilityConfig
 from admemo.portability.experiment import PortabilityConfig
 
 
+try:
+    from admemo.blocks import Block
+except ImportError:  # the code before the config blocks
+    Block = ()
+RENAMED = {"SFTConfig": {"lr_lm": "lr"}}
+"""Config fields that a block holds under another name: old name -> new name, per config class."""
+
+
+def leaves(o) -> dict:
+    """A config's fields, a block's fields in place of the block."""
+    d = {}
+    for f in dataclasses.fields(o):
+        v = getattr(o, f.name)
+        if isinstance(v, Block) if Block else False:
+            d.update(leaves(v))
+        else:
+            d[RENAMED.get(type(o).__name__, {}).get(f.name, f.name)] = v
+    return d
+
+
 class Skip(Exception):
     pass
 
@@ -40,7 +65,7 @@ CUR = [None]
 
 def norm(o):
     if dataclasses.is_dataclass(o) and not isinstance(o, type):
-        o = {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}
+        o = leaves(o)
     if isinstance(o, dict):
         return {str(k): norm(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):

@@ -6,6 +6,12 @@ member -> its value, ``tyro.MISSING`` is refused); ``config_from_dict`` rebuilds
 ``config_from_dict(type(c), json.loads(json.dumps(config_to_dict(c)))) == c``. Unknown keys,
 wrong types and Literal values outside their choices are errors naming the key (and the file).
 The CLI's ``--config PATH`` loads a saved run config as the defaults; flags override it.
+
+Config blocks (:mod:`admemo.blocks`) are written nested (``"optim": {"lr": ...}``). A config written while it held
+those fields itself (``"lr": ...`` at the top) reads too: each such key goes into its block, and a key the config
+class renamed on the way (its ``former_field_names``, old -> new) is read under its new name; a key given both flat
+and inside its block is an error naming it. A block's fields missing from the file keep the config's default of
+that block (not the block class's).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import types
 import typing
 from pathlib import Path
 
+from admemo import blocks
 from admemo.errors import AdmemoError
 
 
@@ -76,14 +83,37 @@ def load_config(cls, path: Path):
 def config_from_dict(cls, d: dict, where: str = "config"):
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    d = _nest_flat_keys(cls, d, where)
     unknown = sorted(set(d) - set(fields))
     if unknown:
         raise AdmemoError(f"{where}: unknown {cls.__name__} keys {unknown}")
+    for name in set(blocks.leaf_names(cls).values()) - {None}:
+        default = blocks._default(cls, name)
+        if default is not None and isinstance(d.get(name), dict):  # the block's missing fields: the config's default
+            d = {**d, name: {**config_to_dict(default), **d[name]}}
     kw = {k: _from_json(v, hints[k], f"{where}: {k}") for k, v in d.items()}
     try:
         return cls(**kw)
     except TypeError as e:
         raise AdmemoError(f"{where}: {e}") from e
+
+
+def _nest_flat_keys(cls, d: dict, where: str) -> dict:
+    """``d`` with the keys of block fields written flat (a config saved before the blocks) moved into their block's
+    dict, renamed keys (``cls.former_field_names``) under their new names."""
+    renamed = getattr(cls, "former_field_names", {})
+    d = {renamed.get(k, k): v for k, v in d.items()}
+    names, own = blocks.leaf_names(cls), {f.name for f in dataclasses.fields(cls)}
+    flat = {k: v for k, v in d.items() if k not in own and names.get(k) is not None}
+    if not flat:
+        return d
+    out = {k: v for k, v in d.items() if k not in flat}
+    for k, v in flat.items():
+        b = names[k]
+        if not isinstance(out.get(b, {}), dict) or k in out.get(b, {}):
+            raise AdmemoError(f"{where}: {k!r} is given twice: at the top and inside {b!r}")
+        out[b] = {**out.get(b, {}), k: v}
+    return out
 
 
 def _from_json(v, tp, where: str):

@@ -25,7 +25,6 @@ Only rank 0 of a distributed run (``RANK``) takes it and checks the record.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import logging
@@ -80,9 +79,11 @@ def _plain(v):
 
 
 def identity_fields(cfg, ignore: Iterable[str] = ()) -> dict:
-    """The config's fields (JSON values, paths resolved) without ``out`` and those in ``ignore``."""
+    """The config's fields (JSON values, paths resolved) without ``out`` and those in ``ignore``; a config block's
+    fields stand by their own names (:func:`admemo.blocks.leaves`), as when the config held them itself."""
+    from admemo.blocks import leaves
     skip = set(ignore) | {"out"}
-    return {f.name: _plain(getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name not in skip}
+    return {k: _plain(v) for k, v in leaves(cfg).items() if k not in skip}
 
 
 def record(command: str, cfg, ignore: Iterable[str] = ()) -> dict:
@@ -180,7 +181,8 @@ def claim(out: str | os.PathLike, command: str, cfg, ignore: Iterable[str] = ())
 
 
 def guarded(command: str, ignore: Iterable[str] = ("out",)) -> Callable:
-    """Decorator of ``fn(cfg, ...)`` that writes into ``cfg.out``: :func:`claim` around the call (rank 0 only)."""
+    """Decorator of ``fn(cfg, ...)`` that writes into ``cfg.out`` (or ``cfg.io.out``, a config with a
+    :class:`~admemo.blocks.RunIO` block): :func:`claim` around the call (rank 0 only)."""
     ignore = tuple(ignore)
 
     def wrap(fn):
@@ -188,7 +190,8 @@ def guarded(command: str, ignore: Iterable[str] = ("out",)) -> Callable:
         def run(cfg, *a, **kw):
             if int(os.environ.get("RANK", "0")) != 0:
                 return fn(cfg, *a, **kw)
-            with claim(cfg.out, command, cfg, ignore):
+            from admemo.blocks import leaves
+            with claim(leaves(cfg)["out"], command, cfg, ignore):
                 return fn(cfg, *a, **kw)
         return run
     return wrap

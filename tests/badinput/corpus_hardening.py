@@ -368,7 +368,7 @@ def _nan_loss(tmp: Path) -> Result:
     """A learning rate that makes the loss diverge: a named error, the last good checkpoint kept."""
     d, _ = _finished_sft()
     out = tmp / "run"
-    r = cli([*SFT, "--data", str(d), "--out", str(out), "--max-steps", "4", "--save-every", "1", "--lr-lm", "1e30",
+    r = cli([*SFT, "--data", str(d), "--out", str(out), "--max-steps", "4", "--save-every", "1", "--lr", "1e30",
              "--lr-vision", "1e30", "--warmup-steps", "0"])
     from safetensors.torch import load_file
     ck = out / "checkpoint" / "model.safetensors"
@@ -381,7 +381,7 @@ def _nan_loss(tmp: Path) -> Result:
 
 IDENTITY_CASES: list[Case] = [
     Case("run:resume_with_another_seed", "run-identity", _resume_other("--seed", "1"), "error", ("seed=0", "seed=1")),
-    Case("run:resume_with_another_lr", "run-identity", _resume_other("--lr-lm", "0.003"), "error", ("lr_lm",)),
+    Case("run:resume_with_another_lr", "run-identity", _resume_other("--lr", "0.003"), "error", ("lr=",)),
     Case("run:seed1_killed_then_resumed_in_seed0_dir", "run-identity", _fresh_then_resume, "error", ("seed=0",)),
     Case("run:two_writers_one_out_dir", "run-identity", _two_writers, "error", ("is being written by",)),
     Case("run:allway_seed6_into_seed5_build", "run-identity", _rebuild_other_seed, "error", ("seed=5", "seed=6")),
@@ -598,7 +598,7 @@ RL_ARGS = ["train", "rl", "--data", "{data}", "--init", "{model}", "--out", "{tm
 ARG_CASES: list[Case] = [
     arg_case("sft_window_0", SFT_ARGS + ["--window", "0"], ("--window", ">= 1")),
     arg_case("sft_epochs_inf", SFT_ARGS + ["--epochs", "inf"], ("--epochs", "finite")),
-    arg_case("sft_lr_lm_inf", SFT_ARGS + ["--lr-lm", "inf"], ("--lr-lm", "finite")),
+    arg_case("sft_lr_inf", SFT_ARGS + ["--lr", "inf"], ("--lr", "finite")),
     arg_case("sft_out_is_a_file", ["train", "sft", "--preset", "tiny", "--data", "{data}", "--out", "{data}/sft.parquet"],
              ("--out", "existing file")),
     arg_case("rl_k_1", RL_ARGS + ["--k", "1"], ("--k", ">= 2"), model=True),

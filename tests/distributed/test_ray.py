@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from admemo.blocks import build
 from admemo.errors import AdmemoError
 
 ray = pytest.importorskip("ray")
@@ -41,8 +42,8 @@ def test_eval_batches_as_ray_tasks_give_identical_results(cluster, tiny_data, ti
     tiny_model_factory().save_pretrained(tmp_path / "m")
     kw = dict(model=tmp_path / "m", data=tiny_data, memory_mode="ours", horizon=4, max_clips=2, clips_per_batch=1,
               rollouts=2, max_new_tokens=6, bootstrap=20, sampling_seeds="per_request")
-    evaluate(EvalConfig(out=tmp_path / "local", **kw))
-    evaluate(EvalConfig(out=tmp_path / "ray", ray=cluster, **kw))
+    evaluate(build(EvalConfig, out=tmp_path / "local", **kw))
+    evaluate(build(EvalConfig, out=tmp_path / "ray", ray=cluster, **kw))
     local, remote = _files(tmp_path / "local", ("eval_config.json",)), _files(tmp_path / "ray", ("eval_config.json",))
     assert sorted(local) == sorted(remote) and "predictions.npz" in local and "metrics.json" in local
     assert [k for k in local if local[k] != remote[k]] == []

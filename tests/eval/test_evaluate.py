@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.eval.evaluate import WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, waiting_mask
 from admemo.geometry import METRICS, first_stop, speeds_from_waypoints
 from admemo.schema import MCQ, Keyframe, read_clips, write_clips
@@ -48,7 +49,7 @@ def test_evaluate_with_3_and_7_options(tiny_model_factory, tiny_data, tmp_path):
     write_clips(tmp_path / "data" / "test.parquet", clips)
     out, policy = tmp_path / "eval", tiny_model_factory()
     policy.save_pretrained(tmp_path / "model")
-    cfg = EvalConfig(model=tmp_path / "model", data=tmp_path / "data", out=out, memory_mode="ours", rollouts=2,
+    cfg = build(EvalConfig, model=tmp_path / "model", data=tmp_path / "data", out=out, memory_mode="ours", rollouts=2,
                      horizon=8, max_new_tokens=6, bootstrap=0)
     evaluate(cfg, policy)
     with np.load(out / "predictions.npz") as z:
@@ -95,7 +96,7 @@ def test_memory_from_other_swaps_only_the_memory_text(tiny_model_factory, tiny_d
         other_clip_memory(clips[:1])
     policy = tiny_model_factory()
     policy.save_pretrained(tmp_path / "model")
-    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=1,
+    cfg = build(EvalConfig, model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=1,
                      horizon=8, max_new_tokens=6, bootstrap=0, memory_from="other")
     with pytest.raises(AdmemoError, match="needs --memory-mode reference"):
         evaluate(cfg, policy)

@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.atomic import strict_json
 from admemo.errors import AdmemoError
 from admemo.eval.evaluate import (WAITING_METRICS, EvalConfig, before_stop_mask, evaluate, select_questions,
@@ -67,7 +68,7 @@ def test_general_eval_uses_every_keyframe_and_reports_table3(general_clips, tmp_
     (tmp_path / "data").mkdir()
     write_clips(tmp_path / "data" / "test.parquet", general_clips)
     policy = _model(general_clips, tmp_path)
-    cfg = EvalConfig(model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours", rollouts=2,
+    cfg = build(EvalConfig, model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours", rollouts=2,
                      horizon=8, max_new_tokens=6, bootstrap=20)
     with caplog.at_level("WARNING"):
         r = evaluate(cfg, policy)
@@ -91,7 +92,7 @@ def test_general_eval_uses_every_keyframe_and_reports_table3(general_clips, tmp_
 def test_allway_eval_keeps_its_rule_and_gains_fde_corner(tiny_model_factory, tiny_data, tmp_path):
     policy = tiny_model_factory()
     policy.save_pretrained(tmp_path / "model")
-    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=2,
+    cfg = build(EvalConfig, model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=2,
                      horizon=8, max_new_tokens=6, bootstrap=20, max_clips=2)
     r = evaluate(cfg, policy)
     clips = list(read_clips(tiny_data / "test.parquet"))[:2]
@@ -122,5 +123,5 @@ def test_mixed_worlds_are_refused(general_clips, tiny_data, tmp_path):
     write_clips(tmp_path / "data" / "test.parquet", general_clips[:1] + list(read_clips(tiny_data / "test.parquet"))[:1])
     policy = _model(general_clips, tmp_path)
     with pytest.raises(AdmemoError, match="mixes all-way-stop and general-driving"):
-        evaluate(EvalConfig(model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours",
+        evaluate(build(EvalConfig, model=tmp_path / "model", data=tmp_path / "data", out=tmp_path / "e", memory_mode="ours",
                             rollouts=1, horizon=4, max_new_tokens=4, bootstrap=0), policy)

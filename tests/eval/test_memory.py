@@ -4,6 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.agent.spec import AgentSpec
 from admemo.curation.allway import arrival_mcq, question_vehicles
 from admemo.eval.memory import (arrival_hits, clip_memory_sums, entry_fidelity, first_arrival_ages, memory_report,
@@ -156,7 +157,7 @@ def test_eval_writes_memory_metrics(tiny_model_factory, tiny_data, tmp_path):
     from admemo.schema import read_clips
 
     m = tiny_model_factory()
-    cfg = EvalConfig(model=tmp_path / "m", data=tiny_data, out=tmp_path / "ev", memory_mode="ours", horizon=30,
+    cfg = build(EvalConfig, model=tmp_path / "m", data=tiny_data, out=tmp_path / "ev", memory_mode="ours", horizon=30,
                      rollouts=1, max_clips=2, max_new_tokens=8, bootstrap=50)
     evaluate(cfg, policy=m)
     saved = json.loads((tmp_path / "ev" / "metrics.json").read_text())

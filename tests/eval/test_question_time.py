@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 
+from admemo.blocks import build
 from admemo.agent.grammar import render_answer
 from admemo.agent.prompts import AgentSpec
 from admemo.curation.allway import curate_allway, waiting_question
@@ -72,8 +73,8 @@ def test_the_extra_questions_leave_the_rest_of_the_evaluation_unchanged(tiny_mod
     policy.save_pretrained(tmp_path / "model")
     kw = dict(model=tmp_path / "model", data=tiny_data, memory_mode="ours", rollouts=2, horizon=8, max_new_tokens=12,
               bootstrap=0)
-    plain = evaluate(EvalConfig(out=tmp_path / "a", wait_question=False, **kw), policy)
-    both = evaluate(EvalConfig(out=tmp_path / "b", blank_question_frames=True, **kw), policy)
+    plain = evaluate(build(EvalConfig, out=tmp_path / "a", wait_question=False, **kw), policy)
+    both = evaluate(build(EvalConfig, out=tmp_path / "b", blank_question_frames=True, **kw), policy)
     same = {k: v for k, v in both["metrics"].items() if not k.startswith("mcq_acc_")}
     assert json.dumps(same, sort_keys=True) == json.dumps(plain["metrics"], sort_keys=True)  # NaN-safe
     assert {"mcq_acc_wait", "mcq_acc_blank", "mcq_acc_wait_blank"} <= set(both["metrics"])

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from admemo.blocks import build
 from admemo.agent.prompts import ClipFrames
 from admemo.eval.evaluate import EvalConfig, before_stop_mask, evaluate
 from admemo.eval.teacher_forced import trajectory_nll
@@ -44,7 +45,7 @@ def test_trajectory_nll_is_the_mean_nll_of_the_trajectory_tokens(tiny_model_fact
 def test_eval_teacher_forced_writes_traj_nll_tf(tiny_model_factory, tiny_data, tmp_path):
     policy = tiny_model_factory()
     policy.save_pretrained(tmp_path / "model")
-    cfg = EvalConfig(model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=1,
+    cfg = build(EvalConfig, model=tmp_path / "model", data=tiny_data, out=tmp_path / "e", memory_mode="ours", rollouts=1,
                      horizon=8, max_new_tokens=6, bootstrap=20, max_clips=2, teacher_forced=True)
     r = evaluate(cfg, policy)
     clips = list(read_clips(tiny_data / "test.parquet"))[:2]

@@ -10,6 +10,7 @@ from PIL import Image
 
 pytest.importorskip("openai")
 
+from admemo.blocks import build
 from admemo.errors import AdmemoError  # noqa: E402
 from admemo.portability.bench import BenchCmd  # noqa: E402
 from tests.portability.test_openai_answerer import KEY, Server, reply  # noqa: E402
@@ -48,8 +49,8 @@ def test_waymoqa_bench_with_memory(server, tmp_path, monkeypatch):
     memory_file(tmp_path / "mem" / "tA.jsonl", ["ego waits", None, "bus passes"])
     memory_file(tmp_path / "mem" / "tB.jsonl", ["ego approaches"])
     server.script = [(200, reply("The answer is C."), 0), (200, reply("B"), 0)]
-    cmd = BenchCmd("waymoqa", tmp_path / "w.jsonl", tmp_path / "out", base_url=server.url, model="vlm", concurrency=1,
-                   memory_dir=tmp_path / "mem", frames_root=tmp_path / "frames", final_frames=2)
+    cmd = build(BenchCmd, benchmark="waymoqa", data=tmp_path / "w.jsonl", out=tmp_path / "out", base_url=server.url,
+                model="vlm", concurrency=1, memory_dir=tmp_path / "mem", frames_root=tmp_path / "frames", final_frames=2)
     s = cmd.run()
     assert s["n"] == 2 and s["correct"] == 1 and s["per_category"]["planning"]["accuracy"] == 1.0
     assert s["skipped_at_load"] == 1 and s["skipped_inputs"] == 1 and s["image_questions_left_out"] == 1
@@ -75,7 +76,8 @@ def test_lingoqa_bench_without_memory(server, tmp_path, monkeypatch, judge_dir):
                              "question": ["Is it safe to go?"] * 2, "answer": ["No.", "No, a car is crossing."],
                              "images": [imgs, imgs]}), tmp_path / "val.parquet")
     server.script = [(200, reply("No, a car is crossing."), 0)]
-    s = BenchCmd("lingoqa", tmp_path / "val.parquet", tmp_path / "out", base_url=server.url, model="vlm", judge=judge_dir).run()
+    s = build(BenchCmd, benchmark="lingoqa", data=tmp_path / "val.parquet", out=tmp_path / "out", base_url=server.url,
+              model="vlm", judge=judge_dir).run()
     assert s["n"] == 1 and s["memory"] is None and s["correct"] in (0, 1)
     assert "Memory" not in server.requests[0]["body"]["messages"][0]["content"][0]["text"]
 
@@ -84,4 +86,5 @@ def test_bench_flags_are_checked(tmp_path):
     with pytest.raises(AdmemoError, match="--base-url and --model"):
         BenchCmd("waymoqa", tmp_path / "w.jsonl", tmp_path / "o", frames_root=tmp_path)
     with pytest.raises(AdmemoError, match="--judge"):
-        BenchCmd("lingoqa", tmp_path / "v.parquet", tmp_path / "o", base_url="http://x/v1", model="m")
+        build(BenchCmd, benchmark="lingoqa", data=tmp_path / "v.parquet", out=tmp_path / "o", base_url="http://x/v1",
+              model="m")

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.agent.memory import prompt_memory
 from admemo.agent.spec import AgentSpec
 from admemo.eval.memory import read_answer
@@ -13,7 +14,7 @@ from admemo.schema import read_clips
 
 
 def test_portability_rows_and_paired_ci(tiny_data, tmp_path):
-    cfg = PortabilityConfig(data=tiny_data, out=tmp_path / "p", train_steps=2, tiny=dict(hidden_size=32, num_layers=1,
+    cfg = build(PortabilityConfig, data=tiny_data, out=tmp_path / "p", train_steps=2, tiny=dict(hidden_size=32, num_layers=1,
                             num_heads=2, intermediate_size=64), n_boot=200, window=30,
                             max_new_tokens=4)
     rep = cfg.run()
@@ -65,7 +66,7 @@ def test_general_world_merged_and_unmerged_memory_rows(general_data, tmp_path):
     spec = AgentSpec.for_bins(16, 8, 5).replace(window=30)
     un = clip_memories(clips, spec, variant="unmerged")
     assert un == [c.meta["memory_unmerged"][-30:] for c in clips] != clip_memories(clips, spec)
-    rep = PortabilityConfig(data=general_data, out=tmp_path / "p", train_steps=2, tiny=TINY, n_boot=100,
+    rep = build(PortabilityConfig, data=general_data, out=tmp_path / "p", train_steps=2, tiny=TINY, n_boot=100,
                             max_new_tokens=4).run()
     assert rep["sources"] == ["reference", "reference, unmerged"] and rep["clips"] == len(clips)
     # general questions: the rule reader is the curation's verifier, which answers every one from the curated memory
@@ -78,7 +79,7 @@ def test_general_world_merged_and_unmerged_memory_rows(general_data, tmp_path):
     assert "| text | reference, unmerged |" in md and "| text | none |" in md and "| rule | reference |" in md
     # a model trained on unmerged memory as one more source: the same saved model twice gives the same memory
     model = tmp_path / "p" / "text_answerer"
-    two = PortabilityConfig(data=general_data, train_steps=0, text_model=model, memory_model=model,
+    two = build(PortabilityConfig, data=general_data, train_steps=0, text_model=model, memory_model=model,
                             unmerged_model=model, n_boot=50, max_new_tokens=4, no_memory="empty_block").run()
     assert two["sources"] == ["AD-Memo (own)", "AD-Memo trained unmerged (own)", "reference", "reference, unmerged"]
     same = two["rows"]["text"]["sources"]["AD-Memo trained unmerged (own)"]["vs_first"]

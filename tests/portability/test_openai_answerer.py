@@ -11,6 +11,7 @@ import pytest
 
 pytest.importorskip("openai")
 
+from admemo.blocks import build
 from admemo.errors import AdmemoError  # noqa: E402
 from admemo.portability.openai_answerer import EndpointError, OpenAIAnswerer, OpenAIConfig  # noqa: E402
 
@@ -67,7 +68,7 @@ def make(server, tmp_path, monkeypatch, **kw):
     cfg = dict(base_url=server.url, model="vlm", api_key_env="ADMEMO_TEST_KEY", timeout_s=2.0, max_retries=2,
                backoff_s=0.01, cache_dir=tmp_path / "cache", concurrency=3)
     cfg.update(kw)
-    return OpenAIAnswerer(OpenAIConfig(**cfg))
+    return OpenAIAnswerer(build(OpenAIConfig, **cfg))
 
 
 FRAME = np.full((4, 6, 3), 100, np.uint8)
@@ -137,4 +138,4 @@ def test_malformed_reply_is_counted_not_cached(server, tmp_path, monkeypatch):
 def test_missing_key_is_a_named_error(monkeypatch):
     monkeypatch.delenv("ADMEMO_NO_SUCH_KEY", raising=False)
     with pytest.raises(AdmemoError, match="ADMEMO_NO_SUCH_KEY"):
-        OpenAIAnswerer(OpenAIConfig("http://127.0.0.1:9/v1", "m", api_key_env="ADMEMO_NO_SUCH_KEY"))
+        OpenAIAnswerer(build(OpenAIConfig, base_url="http://127.0.0.1:9/v1", model="m", api_key_env="ADMEMO_NO_SUCH_KEY"))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from admemo.blocks import build
 from admemo.errors import AdmemoError
 from admemo.portability.frames import open_source, sample_times
 from admemo.portability.writer import MemoryWriteCmd, MemoryWriter, read_memory_file, write_memory_file
@@ -149,7 +150,8 @@ def test_cli_command(inputs, tiny_model_factory, capsys):
     tmp, clip = inputs
     m = tiny_model_factory()
     m.save_pretrained(tmp / "model")
-    MemoryWriteCmd(tmp / "model", str(tmp / "imgs"), tmp / "cli.jsonl", temperature=0.0, max_new_tokens=4, progress=False).run()
+    build(MemoryWriteCmd, model=tmp / "model", input=str(tmp / "imgs"), out=tmp / "cli.jsonl", temperature=0.0,
+          max_new_tokens=4, progress=False).run()
     header, rows = read_memory_file(tmp / "cli.jsonl")
     assert len(rows) == 5 and header["input"]["kind"] == "images" and header["model"] == str(tmp / "model")
     assert "5 entries" in capsys.readouterr().out

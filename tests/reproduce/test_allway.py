@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce import ReproduceConfig, reproduce
 
@@ -100,7 +101,7 @@ def test_reduced_reproduce(tmp_path):
         reproduce(ReproduceConfig(**kw, rl_ablations=True, rl_steps=1))
     # `admemo eval` on a checkpoint of the run reproduces its numbers
     first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]
-    r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
+    r = evaluate(build(EvalConfig, model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
                             rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20, name="rl_ours_dacapo"))
     assert json.dumps(r["metrics"], sort_keys=True) == json.dumps(first, sort_keys=True)
 

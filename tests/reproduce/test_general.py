@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.reproduce import ReproduceConfig, reproduce
 from admemo.reproduce.general_report import TABLE3_KEYS
 from admemo.reproduce.presets import GENERAL_PRESETS
@@ -99,7 +100,7 @@ def test_eval_on_general_data(run, tmp_path):
     from admemo.schema.io import read_clips
     out, _, _ = run
     data = out / "general" / "data"
-    r = evaluate(EvalConfig(model=out / "general" / "sft_ours" / "model", data=data, out=tmp_path / "e", rollouts=2,
+    r = evaluate(build(EvalConfig, model=out / "general" / "sft_ours" / "model", data=data, out=tmp_path / "e", rollouts=2,
                             max_new_tokens=8, bootstrap=20, question="hard"))
     clips = list(read_clips(data / "test.parquet"))
     assert r["world"] == "general" and r["keyframe_rule"] == "all"

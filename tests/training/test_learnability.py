@@ -2,6 +2,7 @@ import json
 
 import torch
 
+from admemo.blocks import build
 from admemo.training.learnability import LearnabilityConfig, vqa_learnability
 
 TINY = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
@@ -9,7 +10,7 @@ TINY = dict(hidden_size=32, num_layers=1, num_heads=2, intermediate_size=64)
 
 def test_learnability_mechanics(tiny_data, tmp_path):
     """A few steps on the 10-clip set: both rows trained and answered, paired CI, verdict, json."""
-    cfg = LearnabilityConfig(data=tiny_data, out=tmp_path, steps=3, batch_size=4, warmup_steps=1, eval_split="test",
+    cfg = build(LearnabilityConfig, data=tiny_data, out=tmp_path, steps=3, batch_size=4, warmup_steps=1, eval_split="test",
                              max_new_tokens=8, n_boot=200, tiny=TINY)
     r = vqa_learnability(cfg)
     assert set(r["mcq_acc"]) == {"reference", "none"} and r["eval_clips"] == 2
@@ -32,7 +33,7 @@ def test_learnability_starts_both_rows_from_init(tiny_data, tmp_path, monkeypatc
     import admemo.training.learnability as L
     from admemo.models.loading import load_policy
     from admemo.training.pretrain import PretrainConfig
-    init = PretrainConfig(out=tmp_path / "text", steps=2, batch_size=2, warmup_steps=1, keyframes=(4, 6),
+    init = build(PretrainConfig, out=tmp_path / "text", steps=2, batch_size=2, warmup_steps=1, keyframes=(4, 6),
                           corpus_episodes=40, eval_questions=0, tiny=TINY).run()
     ref = load_policy(init).state_dict()
     built = []
@@ -43,7 +44,7 @@ def test_learnability_starts_both_rows_from_init(tiny_data, tmp_path, monkeypatc
         built.append({k: v.clone() for k, v in m.state_dict().items()})
         return m
     monkeypatch.setattr(L, "_build", spy)
-    r = vqa_learnability(LearnabilityConfig(data=tiny_data, steps=1, batch_size=2, warmup_steps=1, max_new_tokens=4,
+    r = vqa_learnability(build(LearnabilityConfig, data=tiny_data, steps=1, batch_size=2, warmup_steps=1, max_new_tokens=4,
                                             n_boot=50, init=init))
     assert len(built) == 2 and r["config"]["init"] == str(init)
     for sd in built:

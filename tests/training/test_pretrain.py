@@ -3,6 +3,7 @@
 import numpy as np
 import torch
 
+from admemo.blocks import build
 from admemo.agent.grammar import IMAGE, parse_answer
 from admemo.curation.allway import question_vehicles
 from admemo.curation.memory import arrival_ages, parse_memory_entry
@@ -17,7 +18,7 @@ def _cfg(tmp_path, **kw):
     base = dict(out=tmp_path / "text", steps=4, batch_size=3, warmup_steps=1, keyframes=(4, 8), corpus_episodes=60,
                 eval_questions=4, save_every=2, tiny=TINY)
     base.update(kw)
-    return PretrainConfig(**base)
+    return build(PretrainConfig, **base)
 
 
 def test_episodes_are_answerable_from_their_memory():

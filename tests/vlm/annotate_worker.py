@@ -11,6 +11,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from admemo.blocks import build
 from admemo.curation.graph import schemas as s
 from admemo.curation.graph.annotators.base import GroundTruth
 from admemo.curation.graph.annotators.openai import OpenAIAnnotator
@@ -59,7 +60,7 @@ def curate(ann: OpenAIAnnotator, clip, workdir: Path) -> StageStore:
 
 def main(argv):
     url, cache, workdir, n = argv[0], Path(argv[1]), Path(argv[2]), int(argv[3])
-    ann = OpenAIAnnotator(VLMConfig(url, "replay-vlm", api_key_env=KEY_ENV, timeout_s=2.0, max_retries=1,
+    ann = OpenAIAnnotator(build(VLMConfig, base_url=url, model="replay-vlm", api_key_env=KEY_ENV, timeout_s=2.0, max_retries=1,
                                     backoff_s=0.01, concurrency=1, cache_dir=cache))
     loads = 0
     for i in range(n):

@@ -1,5 +1,6 @@
 """Fixtures of the VLM client tests: a replay server and a config pointing at it with a test key."""
 
+from admemo.blocks import build
 import pytest
 
 from tests.vlm.replay_server import ReplayServer
@@ -25,5 +26,5 @@ def vlm_cfg(server, tmp_path, monkeypatch):
         d = dict(base_url=server.url, model="replay-vlm", api_key_env=KEY_ENV, timeout_s=0.5, max_retries=2,
                  backoff_s=0.01, max_backoff_s=0.05, concurrency=3, cache_dir=tmp_path / "cache", max_tokens=64)
         d.update(kw)
-        return VLMConfig(**d)
+        return build(VLMConfig, **d)
     return make

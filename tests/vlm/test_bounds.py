@@ -7,6 +7,7 @@ import pytest
 
 pytest.importorskip("openai")
 
+from admemo.blocks import build  # noqa: E402
 from admemo.errors import AdmemoError, StopRun  # noqa: E402
 from admemo.vlm import EndpointError, VLMClient, complete_json, user_message  # noqa: E402
 from admemo.vlm.client import EndpointDown  # noqa: E402
@@ -95,11 +96,11 @@ def test_short_key_scrubbed_even_json_escaped_and_too_short_refused(server, vlm_
 
 def test_config_is_checked_and_worst_case_is_documented(vlm_cfg):
     from admemo.checks import ConfigValueError
-    with pytest.raises(ConfigValueError, match="VLMConfig.timeout_s must be > 0"):
+    with pytest.raises(ConfigValueError, match="Endpoint.timeout_s must be > 0"):
         vlm_cfg(timeout_s=0)
     with pytest.raises(ConfigValueError, match="VLMConfig.base_url"):
         vlm_cfg(base_url="localhost:8000")
     from admemo.vlm import VLMConfig
-    d = VLMConfig("http://x/v1", "m")
+    d = build(VLMConfig, base_url="http://x/v1", model="m")
     assert d.worst_case_call_s() == 4 * 60 + 3 * 60  # 4 tries of 60 s, 3 waits at the 60 s Retry-After cap
     assert json.loads(json.dumps(d.max_consecutive_failures)) == 5

@@ -17,7 +17,8 @@ Errors: an :class:`~admemo.errors.AdmemoError` (bad input, bad flag value) print
 exit 2; an OSError naming its file (disk full, permission denied) prints ``error: <file>: <reason>`` and exits 2;
 any other exception is a bug: one line naming it and how to get the traceback, exit 1. A
 :class:`~admemo.checks.ConfigValueError` of the command's own config (``SFTConfig.window must be >= 1``) is
-printed with the flag's name (``--window must be >= 1, got 0``; a nested config's as ``--world.cruise-mps``).
+printed with the flag's name (``--window must be >= 1, got 0``; a nested config's as ``--world.cruise-mps``; a config
+block's fields, :mod:`admemo.blocks`, are unprefixed: ``Optim.lr must be > 0`` is ``--lr must be > 0``).
 """
 
 from __future__ import annotations
@@ -134,15 +135,16 @@ def _bare_option(args: list[str], name: str, value: str) -> list[str]:
 
 
 def _preset_description(cls, presets: dict) -> str:
-    """One line per preset: its values that differ from the config's plain defaults."""
+    """One line per preset: its values that differ from the config's plain defaults (by flag name)."""
+    from admemo.blocks import leaves
     base = presets.get("paper")
     lines = []
     for name, p in presets.items():
         if base is None or p is base:
             lines.append(f"  {name}: the defaults below when no --preset is given" if p is base else f"  {name}")
             continue
-        names = [f.name for f in dataclasses.fields(p)]
-        diff = ", ".join(f"{k}={getattr(p, k)!r}" for k in names if getattr(p, k) != getattr(base, k))
+        mine, theirs = leaves(p), leaves(base)
+        diff = ", ".join(f"{k}={v!r}" for k, v in mine.items() if v != theirs[k])
         lines.append(f"  {name}: {diff}")
     return "Presets (--preset NAME; '--preset NAME --help' shows its values as the defaults):\n" + "\n".join(lines)
 
@@ -207,8 +209,11 @@ def _dispatch(argv: list[str]) -> int:
 
 def _field_prefix(cls, owner: str, seen: tuple = ()) -> str | None:
     """The flag prefix of the config class named ``owner`` inside command config ``cls`` ("" for ``cls``
-    itself, "world." for its field ``world``), or None if ``cls`` does not hold one."""
+    itself, "world." for its field ``world``, "" for a config block: its fields are unprefixed flags), or None if
+    ``cls`` does not hold one."""
     import typing
+
+    from admemo.blocks import Block
     if cls.__name__ == owner:
         return ""
     if not dataclasses.is_dataclass(cls) or cls in seen:
@@ -222,7 +227,7 @@ def _field_prefix(cls, owner: str, seen: tuple = ()) -> str | None:
         if isinstance(t, type) and dataclasses.is_dataclass(t):
             sub = _field_prefix(t, owner, seen + (cls,))
             if sub is not None:
-                return f"{f.name}.{sub}"
+                return sub if issubclass(t, Block) else f"{f.name}.{sub}"
     return None
 
 

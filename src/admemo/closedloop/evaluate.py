@@ -14,7 +14,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -23,8 +23,8 @@ import numpy as np
 from admemo.agent.memory import MemoryMode
 from admemo.closedloop.episode import EpisodeLog, ScriptedDriver, run_episodes, scenario_for
 from admemo.closedloop.metrics import episode_metrics
-from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
-from admemo import atomic
+from admemo.blocks import RunIO, Sampling
+from admemo import atomic, blocks
 from admemo.errors import AdmemoError
 from admemo.paths import data_file
 
@@ -49,10 +49,10 @@ class ClosedLoopConfig:
 
     model: Path | None = None
     """Saved model directory (its admemo_model.json gives the memory mode and format); not needed for scripted drivers."""
-    data: Path = Path("data/allway")
-    """Dataset directory: SPLIT.parquet (the clips whose scenario seeds start the episodes) and manifest.json (the world)."""
-    out: Path | None = None
-    """Output directory (default: MODEL/closedloop-<memory_mode>, or runs/closedloop-<driver> for scripted drivers)."""
+    io: RunIO = field(default_factory=RunIO)
+    """Reads DATA: SPLIT.parquet (its first MAX_CLIPS clips, whose scenario seeds start the episodes) and manifest.json
+    (the world); writes into OUT (default: MODEL/closedloop-<memory_mode>, or runs/closedloop-<driver> for scripted
+    drivers). The seed decides the sampling and the bootstrap."""
     driver: Literal["model", "expert", "rolling", "stop-then-go"] = "model"
     """Who drives: the model, or a scripted baseline (expert replay, rolling through at 6 m/s, stop 0.5 s then go)."""
     memory_mode: MemoryMode | None = None
@@ -65,36 +65,23 @@ class ClosedLoopConfig:
     """Other vehicles react to the ego (IDM + first-come-first-served); --no-reactive replays them from the log."""
     split: str = "test"
     """Split whose clips give the scenario seeds."""
-    max_clips: int | None = None
-    """Only the first N clips (default: all)."""
     episodes_per_batch: int = 32
     """Episodes run together (one generate call per keyframe for all of them)."""
     after_clear_s: float = 1.0
     """An episode ends this long (s) after the ego has cleared the intersection box (or at the end of the log)."""
-    temperature: float = TEMPERATURE
-    """Sampling temperature (0 = greedy)."""
-    top_p: float = TOP_P
-    """Nucleus threshold, in (0, 1]."""
-    max_new_tokens: int = MAX_NEW_TOKENS
-    """Most tokens per generated response."""
+    sampling: Sampling = field(default_factory=Sampling)
+    """Decoding of the model's responses."""
     bootstrap: int = 1000
     """Bootstrap resamples over episodes (one per clip) for the 95% CIs (0: none)."""
     name: str | None = None
     """Row name in the table (default: "model" for --driver model, else the scripted driver's name, e.g.
     "expert replay")."""
-    seed: int = 0
-    """Seed of the sampling and the bootstrap."""
-    skip_invalid: bool = False
-    """Skip invalid clips (counted) instead of refusing the file."""
 
     def __post_init__(self):
         from admemo import checks
         checks.choice(self, "memory_mode", MemoryMode)
-        checks.at_least(self, 1, "episodes_per_batch", "max_clips", "max_new_tokens")
-        checks.at_least(self, 0, "horizon", "temperature", "bootstrap", "after_clear_s")
-        checks.unit_open_closed(self, "top_p")
-        checks.seeds(self, "seed")
-        checks.out_dir(self, "out")
+        checks.at_least(self, 1, "episodes_per_batch")
+        checks.at_least(self, 0, "horizon", "bootstrap", "after_clear_s")
         if self.driver == "model" and self.model is None:
             checks.fail(self, "model", "given with --driver model (or choose --driver expert|rolling|stop-then-go)", None)
         if self.reference_kind == "cot" and self.memory_mode is not MemoryMode.reference:
@@ -138,9 +125,9 @@ def _driver(cfg: ClosedLoopConfig, clip):
     policy.eval()
     spec = resolve_eval_spec(policy, cfg)
     check_frame_sizes(policy, clip, spec)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.io.seed)
     rig = {c.name: c.intrinsics for c in clip.cameras}
-    return PolicyDriver(policy, spec, rig, cfg.temperature, cfg.top_p, cfg.max_new_tokens, gen), spec
+    return PolicyDriver(policy, spec, rig, cfg.sampling.temperature, cfg.sampling.top_p, cfg.sampling.max_new_tokens, gen), spec
 
 
 def units(metrics: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -208,19 +195,19 @@ def evaluate_closed_loop(cfg: ClosedLoopConfig) -> dict:
     from admemo.schema.io import SkipReport, check_disjoint_splits, read_clips
 
     t0 = time.time()
-    path = Path(cfg.data) / f"{cfg.split}.parquet"
-    report = SkipReport() if cfg.skip_invalid else None
-    check_disjoint_splits(cfg.data)  # a clip also in sft/rl would be scored as test
-    clips = list(itertools.islice(read_clips(path, on_invalid="skip" if cfg.skip_invalid else "raise", report=report),
-                                  cfg.max_clips))
+    path = Path(cfg.io.data) / f"{cfg.split}.parquet"
+    report = SkipReport() if cfg.io.skip_invalid else None
+    check_disjoint_splits(cfg.io.data)  # a clip also in sft/rl would be scored as test
+    clips = list(itertools.islice(read_clips(path, on_invalid="skip" if cfg.io.skip_invalid else "raise", report=report),
+                                  cfg.io.max_clips))
     if not clips:
         raise AdmemoError(f"{path}: no clips to evaluate")
-    wcfg = world_config(cfg.data)
+    wcfg = world_config(cfg.io.data)
     driver, spec = _driver(cfg, clips[0])
     mode = spec.memory_mode if spec is not None else MemoryMode.none
     if spec is not None:
         cfg = dataclasses.replace(cfg, memory_mode=spec.memory_mode, horizon=spec.window, reference_kind=spec.reference_kind)
-    out = cfg.out or (Path(cfg.model) / f"closedloop-{mode}" if cfg.driver == "model" else Path(f"runs/closedloop-{cfg.driver}"))
+    out = cfg.io.out or (Path(cfg.model) / f"closedloop-{mode}" if cfg.driver == "model" else Path(f"runs/closedloop-{cfg.driver}"))
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     save_config(out / "closedloop_config.json", cfg, command="eval-closed-loop")
     logs: list[EpisodeLog] = []
@@ -235,7 +222,7 @@ def evaluate_closed_loop(cfg: ClosedLoopConfig) -> dict:
         for ep, m in zip(logs, metrics):
             f.write(json.dumps({"episode": ep.episode_id, "clip_id": ep.clip_id, "seed": ep.seed, **m}) + "\n")
             data_file(out / "episodes", ep.episode_id, ".json").write_text(json.dumps(ep.to_dict()))  # the id is data
-    summary = summarize(metrics, [ep.clip_id for ep in logs], cfg.bootstrap, cfg.seed)
+    summary = summarize(metrics, [ep.clip_id for ep in logs], cfg.bootstrap, cfg.io.seed)
     cfg = dataclasses.replace(cfg, name=cfg.name or DRIVER_NAMES[cfg.driver])
     summary.update(name=cfg.name, driver=cfg.driver, memory_mode=mode, reactive=cfg.reactive, wall_s=time.time() - t0)
     atomic.write_json(out / "metrics.json", summary)
@@ -265,7 +252,8 @@ def closed_loop_table(rows: dict[str, dict], data: Path, out: Path, baseline: st
     res, units_by_row = {}, {}
     for name, fields in rows.items():
         sub = out / name.lower().replace(" ", "-").replace("/", "-")
-        res[name] = evaluate_closed_loop(ClosedLoopConfig(data=Path(data), out=sub, name=name, **{**common, **fields}))
+        res[name] = evaluate_closed_loop(blocks.build(ClosedLoopConfig, data=Path(data), out=sub, name=name,
+                                                           **{**common, **fields}))
         units_by_row[name] = read_rows(sub)
     text = "## Closed loop (reactive all-way-stop world)\n\n" + markdown_table(res)
     if baseline is not None and len(rows) > 1:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -35,7 +35,8 @@ from tqdm import tqdm
 from admemo.agent.memory import MemoryMode
 from admemo.agent.spec import resolve_eval_spec
 from admemo.configfile import save_config
-from admemo.defaults import MAX_NEW_TOKENS, ROLLOUTS, TEMPERATURE, TOP_P
+from admemo.blocks import RunIO, Sampling
+from admemo.defaults import ROLLOUTS
 from admemo.errors import AdmemoError
 from admemo.eval.memory import memory_report, own_entries
 from admemo.eval.memory_use import other_clip_memory
@@ -64,11 +65,10 @@ class EvalConfig:
 
     model: Path
     """Saved model directory (its admemo_model.json gives the memory mode, horizon and format)."""
-    data: Path = Path("data/allway")
-    """Dataset directory (reads SPLIT.parquet)."""
-    out: Path | None = None
-    """Output directory (default: MODEL/eval-<memory_mode>). Everything the eval writes is under it; only an out
-    directory inside the model directory (the default) also adds the run to the model's card."""
+    io: RunIO = field(default_factory=RunIO)
+    """Reads DATA/SPLIT.parquet (its first MAX_CLIPS clips); writes into OUT (default: MODEL/eval-<memory_mode>).
+    Everything the eval writes is under OUT; only an OUT inside the model directory (the default) also adds the run
+    to the model's card. The seed decides the rollouts and the bootstrap."""
     memory_mode: MemoryMode | None = None
     """Memory the prompts show (default: the model's). "reference" (an eval-time choice) feeds the curated text."""
     reference_kind: Literal["memory", "cot"] | None = None
@@ -81,26 +81,16 @@ class EvalConfig:
     """K: rollouts per clip, each with its own memory."""
     horizon: int | None = None
     """Memory horizon T (entries; default: the model's window)."""
-    temperature: float = TEMPERATURE
-    """Sampling temperature (0 = greedy)."""
-    top_p: float = TOP_P
-    """Nucleus threshold, in (0, 1]."""
+    sampling: Sampling = field(default_factory=Sampling)
+    """Decoding of the rollouts."""
     split: str = "test"
     """Split file to evaluate (SPLIT.parquet in --data)."""
     clips_per_batch: int = 16
     """Clips rolled out together (memory vs speed)."""
-    max_clips: int | None = None
-    """Evaluate only the first N clips (default: all)."""
-    max_new_tokens: int = MAX_NEW_TOKENS
-    """Most tokens per generated response."""
     bootstrap: int = 1000
     """Bootstrap resamples over clips for the 95% CIs (0: none)."""
     name: str = "model"
     """Row name in the table and the model card."""
-    seed: int = 0
-    """Seed of the rollouts and the bootstrap."""
-    skip_invalid: bool = False
-    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
     keyframes: Literal["auto", "before_stop", "all"] = "auto"
     """Keyframes the trajectory metrics use: before the ground-truth stop (the all-way-stop setting), all of
     them (general driving), or auto: all for general-driving clips (:func:`world_of`), else before_stop."""
@@ -132,14 +122,11 @@ class EvalConfig:
     def __post_init__(self):
         from admemo import checks
         checks.choice(self, "memory_mode", MemoryMode)
-        checks.at_least(self, 1, "rollouts", "clips_per_batch", "max_clips", "max_new_tokens")
-        checks.at_least(self, 0, "horizon", "temperature", "bootstrap")
-        checks.unit_open_closed(self, "top_p")
+        checks.at_least(self, 1, "rollouts", "clips_per_batch")
+        checks.at_least(self, 0, "horizon", "bootstrap")
         if self.ray is not None and self.sampling_seeds != "per_request":
             raise AdmemoError("--ray needs --sampling-seeds per_request (a shared generator makes each batch depend on "
                               "the ones before it)")
-        checks.seeds(self, "seed")
-        checks.out_dir(self, "out")
         if self.reference_kind == "cot" and self.memory_mode is not MemoryMode.reference:
             checks.fail(self, "reference_kind", "'memory' (or unset) unless memory_mode is 'reference' (it picks the "
                         "reference text)", self.reference_kind)
@@ -263,19 +250,19 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     policy.eval()
     spec = resolve_eval_spec(policy, cfg)
     cfg = dataclasses.replace(cfg, memory_mode=spec.memory_mode, horizon=spec.window, reference_kind=spec.reference_kind)
-    out = cfg.out or Path(cfg.model) / f"eval-{cfg.memory_mode}"
+    out = cfg.io.out or Path(cfg.model) / f"eval-{cfg.memory_mode}"
     out.mkdir(parents=True, exist_ok=True)
     save_config(out / "eval_config.json", cfg, command="eval")
     report = SkipReport()
-    check_disjoint_splits(cfg.data)  # a clip also in sft/rl would be scored as test
-    clips = list(itertools.islice(read_clips(cfg.data / f"{cfg.split}.parquet", on_invalid="skip" if cfg.skip_invalid else "raise",
-                                             report=report), cfg.max_clips))
+    check_disjoint_splits(cfg.io.data)  # a clip also in sft/rl would be scored as test
+    clips = list(itertools.islice(read_clips(cfg.io.data / f"{cfg.split}.parquet", on_invalid="skip" if cfg.io.skip_invalid else "raise",
+                                             report=report), cfg.io.max_clips))
     if not clips:
-        raise AdmemoError(f"no clips to evaluate in {cfg.data / f'{cfg.split}.parquet'}" + (f" ({report.summary()})" if report.count else ""))
+        raise AdmemoError(f"no clips to evaluate in {cfg.io.data / f'{cfg.split}.parquet'}" + (f" ({report.summary()})" if report.count else ""))
     check_frame_sizes(policy, clips[0], spec)
     worlds = sorted({world_of(c) for c in clips})
     if len(worlds) > 1:
-        raise AdmemoError(f"{cfg.data / f'{cfg.split}.parquet'}: mixes all-way-stop and general-driving clips; "
+        raise AdmemoError(f"{cfg.io.data / f'{cfg.split}.parquet'}: mixes all-way-stop and general-driving clips; "
                           "evaluate each world's clips separately")
     world = worlds[0]
     clips, questions_missing = select_questions(clips, cfg.question)
@@ -286,11 +273,11 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                               f"reference, got {str(cfg.memory_mode)!r}")
         clips = other_clip_memory(clips)
     rule = cfg.keyframes if cfg.keyframes != "auto" else ("all" if world == "general" else "before_stop")
-    _check_token_budget(policy, spec, clips, cfg.max_new_tokens)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    _check_token_budget(policy, spec, clips, cfg.sampling.max_new_tokens)
+    gen = torch.Generator().manual_seed(cfg.io.seed)
     variants = [v for v, on in (("wait", cfg.wait_question and world == "allway"), ("blank", cfg.blank_question_frames),
                                 ("wait_blank", cfg.blank_question_frames and cfg.wait_question and world == "allway")) if on]
-    gen_q = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]))
+    gen_q = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.io.seed, 1]).generate_state(1)[0]))
     asked: dict[str, list] = {v: [] for v in variants}  # variant -> [(clip index, chosen (K,), correct, n options)]
     K = cfg.rollouts
     pred, gt, lp, valid, cidx, sel, wait = [], [], [], [], [], [], []
@@ -298,16 +285,16 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     own: list = []
     bar = tqdm(total=len(clips), desc=f"eval[{cfg.memory_mode}]", unit="clip")
     starts = list(range(0, len(clips), cfg.clips_per_batch))
-    seed = cfg.seed if cfg.sampling_seeds == "per_request" else None
+    seed = cfg.io.seed if cfg.sampling_seeds == "per_request" else None
     remote = None
     if cfg.ray is not None:  # every batch's rollouts as a Ray task, the rest as below
         from admemo.distributed.ray_tasks import ray_map
-        remote = ray_map(batch_rollouts, [(cfg.model, spec, clips[b0:b0 + cfg.clips_per_batch], K, cfg.temperature, cfg.top_p,
-                                           seed, cfg.max_new_tokens) for b0 in starts], cfg.ray, torch.get_num_threads())
+        remote = ray_map(batch_rollouts, [(cfg.model, spec, clips[b0:b0 + cfg.clips_per_batch], K, cfg.sampling.temperature, cfg.sampling.top_p,
+                                           seed, cfg.sampling.max_new_tokens) for b0 in starts], cfg.ray, torch.get_num_threads())
     for bi, b0 in enumerate(starts):
         batch = clips[b0:b0 + cfg.clips_per_batch]
         res = remote[bi] if remote is not None else run_rollouts(
-            policy, spec, batch, K, cfg.temperature, cfg.top_p, None if seed is not None else gen, cfg.max_new_tokens,
+            policy, spec, batch, K, cfg.sampling.temperature, cfg.sampling.top_p, None if seed is not None else gen, cfg.sampling.max_new_tokens,
             seed=seed)
         own.extend(own_entries(res))  # each rollout's written memory, for the memory metrics (H5b)
         for c, clip in enumerate(batch):
@@ -335,7 +322,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
                 n_opts.append(len(clip.mcq.options))
                 mcq_clip.append(b0 + c)
         for v in variants:  # the question at another moment / with blank frames (admemo.eval.question_time)
-            for a in ask(policy, spec, res, v, cfg.temperature, cfg.top_p, gen_q, cfg.max_new_tokens,
+            for a in ask(policy, spec, res, v, cfg.sampling.temperature, cfg.sampling.top_p, gen_q, cfg.sampling.max_new_tokens,
                          truth[b0:b0 + len(batch)]):
                 asked[v].append((b0 + a.clip, a.chosen, a.question.mcq.correct, len(a.question.mcq.options)))
         bar.update(len(batch))
@@ -360,12 +347,12 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     save_predictions(out / "predictions_all_keyframes.npz", **allkf)  # every keyframe, for figures and subsets
     write_jsonl(out / "written_memory.jsonl", [{"clip_id": c.clip_id, "reference": [kf.memory for kf in c.keyframes],
                                                 "rollouts": o} for c, o in zip(truth, own)])
-    res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.seed)
+    res_m, cis = metrics_from_predictions(arrays, n_boot=cfg.bootstrap, seed=cfg.io.seed)
     # -- memory itself (admemo.eval.memory): fidelity of the written memory, rule-based reader
     memory_error = None
     if world == "allway":
         try:
-            mem_m, mem_ci = memory_report(truth, own, spec, cfg.bootstrap, cfg.seed)
+            mem_m, mem_ci = memory_report(truth, own, spec, cfg.bootstrap, cfg.io.seed)
             res_m.update(mem_m), cis.update(mem_ci)
         except ValueError as e:  # reference memory outside the grammar (a dataset built before it): say so, keep the rest
             memory_error = str(e)
@@ -385,7 +372,7 @@ def evaluate(cfg: EvalConfig, policy=None) -> dict:
     if w.any():  # all-way stop: the co-waiting keyframes (waiting_mask), their own predictions file and metrics
         warr = {k: v[w] for k, v in allkf.items()}
         save_predictions(out / "predictions_waiting.npz", **warr)
-        wm, wci = metrics_from_predictions(warr, WAITING_METRICS, n_boot=cfg.bootstrap, seed=cfg.seed)
+        wm, wci = metrics_from_predictions(warr, WAITING_METRICS, n_boot=cfg.bootstrap, seed=cfg.io.seed)
         summary["waiting_keyframes"] = {"metrics": wm, "ci95": wci, "keyframes": int(w.sum())}
     if world == "general":
         summary["memory_metrics"] = MEMORY_NA

@@ -17,12 +17,13 @@ row per answered question: id, answer text, letter, error) and ``scores.json``:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from admemo.blocks import Endpoint
 from admemo.defaults import WINDOW
 from admemo import atomic
 from admemo.errors import AdmemoError, MissingFileError
@@ -68,16 +69,11 @@ class BenchCmd:
     """Output directory: answers.jsonl, scores.json, and the openai answerer's cache/."""
     answerer: Literal["openai", "hf"] = "openai"
     """Who answers: an OpenAI-compatible endpoint (--base-url, --model) or a local Hugging Face VLM (--hf-model)."""
-    base_url: str | None = None
-    """openai: the endpoint, e.g. http://localhost:8000/v1 (key from $OPENAI_API_KEY or --api-key-env)."""
+    endpoint: Endpoint = field(default_factory=Endpoint)
+    """openai: the endpoint, e.g. http://localhost:8000/v1 (key from $OPENAI_API_KEY or --api-key-env; the key itself
+    is never written to any file)."""
     model: str | None = None
     """openai: the model name the endpoint serves."""
-    api_key_env: str = "OPENAI_API_KEY"
-    """openai: the environment variable holding the API key (the key itself is never written to any file)."""
-    concurrency: int = 4
-    """openai: requests in flight at once."""
-    timeout_s: float = 60.0
-    """openai: per-request timeout (s)."""
     hf_model: Path | None = None
     """hf: a local Hugging Face VLM directory."""
     memory_dir: Path | None = None
@@ -99,10 +95,9 @@ class BenchCmd:
 
     def __post_init__(self):
         from admemo import checks
-        checks.at_least(self, 1, "final_frames", "concurrency", "window", "max_questions")
-        checks.positive(self, "timeout_s")
+        checks.at_least(self, 1, "final_frames", "window", "max_questions")
         checks.out_dir(self, "out")
-        if self.answerer == "openai" and (not self.base_url or not self.model):
+        if self.answerer == "openai" and (not self.endpoint.base_url or not self.model):
             raise AdmemoError("--answerer openai needs --base-url and --model")
         if self.answerer == "hf" and self.hf_model is None:
             raise AdmemoError("--answerer hf needs --hf-model DIR")
@@ -122,8 +117,7 @@ class BenchCmd:
             from admemo.portability.answerers import HFAnswerer
             return HFAnswerer(self.hf_model, max_new_tokens=n_new, window=self.window, style=style, system=system)
         from admemo.portability.openai_answerer import OpenAIAnswerer, OpenAIConfig
-        return OpenAIAnswerer(OpenAIConfig(self.base_url, self.model, self.api_key_env, self.timeout_s,
-                                           concurrency=self.concurrency, cache_dir=self.out / "cache", max_tokens=n_new,
+        return OpenAIAnswerer(OpenAIConfig(self.endpoint, self.model, cache_dir=self.out / "cache", max_tokens=n_new,
                                            window=self.window, style=style, system=system))
 
     def run(self) -> dict:

@@ -41,8 +41,10 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from admemo import blocks
 from admemo.agent.memory import MemoryMode
 from admemo.atomic import write_json
+from admemo.blocks import Optim, RunIO
 from admemo.errors import AdmemoError
 from admemo.portability.answerers import RuleReader, TextAnswerer
 
@@ -87,17 +89,18 @@ def answerer_samples(ta: TextAnswerer, clips, ref) -> list[tuple]:
 
 
 def train_text_answerer(clips, steps: int = 300, window: int = 30, seed: int = 0, tiny: dict | None = None,
-                        batch_size: int = 16, lr: float = 2e-3, init: Path | None = None):
+                        batch_size: int = 16, init: Path | None = None, optim: Optim | None = None):
     """A tiny admemo model trained on text-only VQA prompts (:meth:`TextAnswerer.prompt`): every question
     without memory and with its reference memory, and on clips that carry both curated variants
     (decision-graph data) once more with the variant its keyframes do not hold, so both wordings are
     read; AdamW per-token NLL on ``answer_target`` (the curated rationale + letter), the loop of
     :func:`admemo.training.learnability.train_vqa`. ``init``: start from this saved model (e.g. a
-    text-pretrained one) instead of a new tiny VLA (``tiny`` is then ignored)."""
+    text-pretrained one) instead of a new tiny VLA (``tiny`` is then ignored). ``optim``: AdamW (default: learning
+    rate 2e-3)."""
     from admemo.training.learnability import LearnabilityConfig, _build, train_vqa
     from admemo.training.sft import spec_for
-    cfg = LearnabilityConfig(steps=steps, window=window, seed=seed, tiny=dict(tiny or {}), batch_size=batch_size, lr=lr,
-                             init=init)
+    cfg = blocks.build(LearnabilityConfig, steps=steps, window=window, seed=seed, tiny=dict(tiny or {}),
+                       batch_size=batch_size, init=init, optim=optim or Optim(lr=2e-3))
     clips = [c for c in clips if c.mcq is not None]
     model = _build(cfg, clips)
     ref = spec_for(model, MemoryMode.reference, window, "memory")
@@ -139,15 +142,12 @@ def _rule_reads(question: str) -> bool:
 class PortabilityConfig:
     """``admemo portability``: answerers with vs without memory on an embedded world (paired CIs per question)."""
 
-    data: Path = Path("data/allway")
-    """Dataset directory (sft.parquet trains the text answerer; ``split`` is answered): ``admemo data allway`` or
-    ``admemo data general``."""
-    out: Path | None = None
-    """Write portability.json and portability.md here."""
+    io: RunIO = field(default_factory=RunIO)
+    """Reads DATA (``admemo data allway`` or ``admemo data general``: sft.parquet trains the text answerer, ``split``
+    is answered, its first MAX_CLIPS clips); writes portability.json and portability.md into OUT. The seed decides
+    the answerer's training, the memory writing and the bootstrap."""
     split: str = "test"
     """Split whose questions are answered (SPLIT.parquet in --data)."""
-    max_clips: int | None = None
-    """Answer only the first N clips of the split (default: all)."""
     window: int = 30
     """Memory horizon T (entries) shown to the answerers."""
     memory_model: Path | None = None
@@ -163,8 +163,8 @@ class PortabilityConfig:
     """0: no text answerer (rule reader only)."""
     init: Path | None = None
     """Start the text answerer's training from this saved model (e.g. a text-pretrained tiny model)."""
-    lr: float = 2e-3
-    """Learning rate of the text answerer's training (AdamW)."""
+    optim: Optim = field(default_factory=lambda: Optim(lr=2e-3))
+    """AdamW of the text answerer's training."""
     train_clips: int | None = None
     """Train the text answerer on the first N SFT clips only (default: all)."""
     tiny: dict[str, int] = field(default_factory=dict)
@@ -179,8 +179,6 @@ class PortabilityConfig:
     memory block, e.g. the text-pretrained model; the rule reader then abstains either way)."""
     n_boot: int = 1000
     """Bootstrap resamples over questions for the paired 95% CIs (0: none)."""
-    seed: int = 0
-    """Seed of the answerer's training, the memory writing and the bootstrap."""
 
     def __post_init__(self):
         from admemo import checks
@@ -235,22 +233,26 @@ def portability(cfg: PortabilityConfig) -> dict:
     from admemo.models.loading import load_policy
     from admemo.schema.io import read_clips
     t0 = time.perf_counter()
-    path = Path(cfg.data) / f"{cfg.split}.parquet"
-    clips, skipped = _questions(itertools.islice(read_clips(path), cfg.max_clips), cfg.question, str(path))
-    torch.manual_seed(cfg.seed)
+    path = Path(cfg.io.data) / f"{cfg.split}.parquet"
+    on_invalid = "skip" if cfg.io.skip_invalid else "raise"
+    clips, skipped = _questions(itertools.islice(read_clips(path, on_invalid=on_invalid), cfg.io.max_clips),
+                                cfg.question, str(path))
+    torch.manual_seed(cfg.io.seed)
     answerers = {"rule": RuleReader()}
     train_info = None
     if cfg.text_model is not None:
         answerers["text"] = TextAnswerer(load_policy(cfg.text_model), cfg.window, max_new_tokens=cfg.max_new_tokens)
     elif cfg.train_steps > 0:
-        tpath = Path(cfg.data) / "sft.parquet"
-        train, _ = _questions(itertools.islice(read_clips(tpath), cfg.train_clips), cfg.question, str(tpath))
-        model, losses = train_text_answerer(train, cfg.train_steps, cfg.window, cfg.seed, cfg.tiny, lr=cfg.lr, init=cfg.init)
+        tpath = Path(cfg.io.data) / "sft.parquet"
+        train, _ = _questions(itertools.islice(read_clips(tpath, on_invalid=on_invalid), cfg.train_clips), cfg.question,
+                              str(tpath))
+        model, losses = train_text_answerer(train, cfg.train_steps, cfg.window, cfg.io.seed, cfg.tiny, init=cfg.init,
+                                            optim=cfg.optim)
         answerers["text"] = TextAnswerer(model, cfg.window, max_new_tokens=cfg.max_new_tokens)
         train_info = {"steps": cfg.train_steps, "clips": len(train), "final_loss": float(np.mean(losses[-10:])),
-                      "init": None if cfg.init is None else str(cfg.init), "lr": cfg.lr}
-        if cfg.out is not None:
-            model.save_pretrained(Path(cfg.out) / "text_answerer")
+                      "init": None if cfg.init is None else str(cfg.init), "lr": cfg.optim.lr}
+        if cfg.io.out is not None:
+            model.save_pretrained(Path(cfg.io.out) / "text_answerer")
     spec = AgentSpec.for_bins(16, 8, 5).replace(window=cfg.window)  # only window / memory mode matter here
     sources = memory_sources(cfg, clips, spec)
     labels = list(sources)
@@ -267,25 +269,25 @@ def portability(cfg: PortabilityConfig) -> dict:
         without, failed_without = correct_of(a, clips, [none] * len(clips))
         first = correct[labels[0]][0]
         cis = bootstrap_cis({"without": (without, ones), **{lab: (c, ones) for lab, (c, _) in correct.items()}},
-                            cfg.n_boot, cfg.seed)
+                            cfg.n_boot, cfg.io.seed)
         row = {"acc_with": float(first.mean()), "acc_without": float(without.mean()), "ci95_with": list(cis[labels[0]]),
                "ci95_without": list(cis["without"]), "failed_with": float(correct[labels[0]][1].mean()),
                "failed_without": float(failed_without.mean()),
-               "difference": paired_bootstrap((first, ones), (without, ones), cfg.n_boot, cfg.seed).to_dict(),
+               "difference": paired_bootstrap((first, ones), (without, ones), cfg.n_boot, cfg.io.seed).to_dict(),
                "sources": {}}
         for lab in labels[1:]:
             c, f = correct[lab]
             row["sources"][lab] = {
                 "acc": float(c.mean()), "ci95": list(cis[lab]), "failed": float(f.mean()),
-                "vs_without": paired_bootstrap((c, ones), (without, ones), cfg.n_boot, cfg.seed).to_dict(),
-                "vs_first": paired_bootstrap((c, ones), (first, ones), cfg.n_boot, cfg.seed).to_dict()}
+                "vs_without": paired_bootstrap((c, ones), (without, ones), cfg.n_boot, cfg.io.seed).to_dict(),
+                "vs_first": paired_bootstrap((c, ones), (first, ones), cfg.n_boot, cfg.io.seed).to_dict()}
         report["rows"][name] = row
     report["seconds"] = time.perf_counter() - t0
     report["table"] = table(report)
-    if cfg.out is not None:
-        Path(cfg.out).mkdir(parents=True, exist_ok=True)
-        write_json(Path(cfg.out) / "portability.json", report)
-        (Path(cfg.out) / "portability.md").write_text(report["table"] + "\n")
+    if cfg.io.out is not None:
+        Path(cfg.io.out).mkdir(parents=True, exist_ok=True)
+        write_json(Path(cfg.io.out) / "portability.json", report)
+        (Path(cfg.io.out) / "portability.md").write_text(report["table"] + "\n")
     print(report["table"])
     return report
 

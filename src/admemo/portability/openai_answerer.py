@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from admemo.blocks import Endpoint
 from admemo.defaults import WINDOW
 from admemo.portability.answerers import Answer, Answerer, answer_prompt, reply_letter
 from admemo.vlm.client import EndpointError, MalformedReply, VLMClient, VLMConfig, parse_reply
@@ -33,15 +34,12 @@ __all__ = ["EndpointError", "OpenAIAnswerer", "OpenAIConfig", "png_data_url"]
 
 @dataclass
 class OpenAIConfig:
-    base_url: str
-    """e.g. http://localhost:8000/v1"""
+    endpoint: Endpoint
+    """The OpenAI-compatible endpoint (e.g. http://localhost:8000/v1)."""
     model: str
-    api_key_env: str = "OPENAI_API_KEY"
-    timeout_s: float = 60.0
     max_retries: int = 3
     backoff_s: float = 1.0
     max_backoff_s: float = 30.0
-    concurrency: int = 4
     cache_dir: Path | None = None
     temperature: float = 0.0
     max_tokens: int = 256
@@ -56,8 +54,8 @@ class OpenAIConfig:
 
     def vlm(self) -> VLMConfig:
         """The shared client's config (no seed or top_p in the request: the answerer's cache keys stay)."""
-        return VLMConfig(self.base_url, self.model, self.api_key_env, self.timeout_s, self.max_retries, self.backoff_s,
-                         self.max_backoff_s, self.concurrency, self.cache_dir, self.temperature, None, self.max_tokens,
+        return VLMConfig(self.endpoint, self.model, self.max_retries, self.backoff_s, self.max_backoff_s,
+                         self.cache_dir, self.temperature, None, self.max_tokens,
                          price_prompt_per_mtok=self.price_prompt_per_mtok,
                          price_completion_per_mtok=self.price_completion_per_mtok)
 

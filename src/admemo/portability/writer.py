@@ -27,13 +27,14 @@ from __future__ import annotations
 import json
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from admemo.agent.memory import MemoryMode
+from admemo.blocks import Sampling
 from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P
 from admemo.errors import AdmemoError, MissingFileError
 from admemo.portability.frames import DEFAULT_RATE_HZ, FrameSource, open_source
@@ -191,25 +192,19 @@ class MemoryWriteCmd:
     """Clip files only: cameras to show, in order (default: the clip's first camera)."""
     resume: bool = False
     """Continue an existing memory file written by the same run (same input, rate, sampling)."""
-    temperature: float = TEMPERATURE
-    """0 = greedy."""
-    top_p: float = TOP_P
-    """Nucleus sampling threshold, in (0, 1]."""
+    sampling: Sampling = field(default_factory=Sampling)
+    """Decoding of the memory entries (temperature 0 = greedy; ``max_new_tokens``: most tokens of one entry)."""
     seed: int = 0
     """Seed of the sampling (each entry re-seeded from (seed, entry index), so a resumed file is identical)."""
     window: int | None = None
     """Memory horizon T (entries) the prompt shows; default: the model's saved format (else 50)."""
-    max_new_tokens: int = MAX_NEW_TOKENS
-    """Most tokens of one generated memory entry."""
     progress: bool = True
     """Show a progress bar on stderr."""
 
     def __post_init__(self):
         from admemo import checks
         checks.positive(self, "rate_hz", "fps")
-        checks.at_least(self, 0, "temperature")
-        checks.at_least(self, 1, "max_new_tokens", "window")
-        checks.unit_open_closed(self, "top_p")
+        checks.at_least(self, 1, "window")
         checks.seeds(self, "seed")
         if self.out.is_dir():
             checks.fail(self, "out", "a memory file (JSONL), not a directory", str(self.out))
@@ -218,7 +213,8 @@ class MemoryWriteCmd:
         from admemo.models.loading import load_policy
         source = open_source(self.input, self.fps, list(self.cameras) or None)
         torch.manual_seed(self.seed)
-        w = MemoryWriter(load_policy(self.model), self.temperature, self.top_p, self.seed, self.window, self.max_new_tokens)
+        w = MemoryWriter(load_policy(self.model), self.sampling.temperature, self.sampling.top_p, self.seed,
+                         self.window, self.sampling.max_new_tokens)
         rows = write_memory_file(w, source, self.out, self.rate_hz, self.resume, {"model": str(self.model)}, self.progress)
         ok = sum(r["status"] == STATUS_OK for r in rows)
         print(f"{self.out}: {len(rows)} entries ({ok} decoded, {len(rows) - ok} without a memory block)")

@@ -12,12 +12,14 @@ of the graph, ``{name: Stage(deps, fn, estimated seconds)}`` (:mod:`admemo.repro
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from admemo import blocks
 from admemo.data.allway import BuildConfig, build
 from admemo.eval import memory_use
 from admemo.eval.evaluate import EvalConfig, evaluate
@@ -79,12 +81,12 @@ class AllwayRun:
 
     def sft(self, out: str, mode: str, seed: int | None = None, **kw) -> SFTConfig:
         """The SFT config of the run ``OUT/out`` (``kw`` over the preset's SFT fields)."""
-        mk = SFTConfig.tiny_preset if self.p.tiny_configs else SFTConfig
+        mk = SFTConfig.tiny_preset if self.p.tiny_configs else functools.partial(blocks.build, SFTConfig)
         return mk(data=self.data, out=self.out / out, memory_mode=mode, seed=self.seed if seed is None else seed,
                   window=self.p.window, skip_invalid=self.skip_invalid, resume=True, **{**self.p.sft, **self.init, **kw})
 
     def rl(self, **kw) -> RLConfig:
-        mk = RLConfig.tiny_preset if self.p.tiny_configs else RLConfig
+        mk = RLConfig.tiny_preset if self.p.tiny_configs else functools.partial(blocks.build, RLConfig)
         return mk(**kw)
 
     @property
@@ -104,7 +106,7 @@ def eval_stage(run: AllwayRun, model: str, mode: str, ref_kind: str, tag: str, d
     """``{eval_TAG: ...}``: the eval of the model of run ``OUT/model`` into OUT/eval/TAG (``kw`` over the preset's)."""
     p, o = run.p, run.out / "eval" / tag
     horizon = kw.pop("horizon", p.window)
-    return {f"eval_{tag}": Stage(deps, lambda: evaluate(EvalConfig(
+    return {f"eval_{tag}": Stage(deps, lambda: evaluate(blocks.build(EvalConfig,
         model=run.out / model / "model", data=run.data, out=o, memory_mode=mode, reference_kind=ref_kind,
         horizon=horizon, seed=run.seed, name=tag, skip_invalid=run.skip_invalid, split=run.split, **{**p.eval, **kw})),
         seconds)}
@@ -129,7 +131,7 @@ def learnability_stage(run: AllwayRun) -> dict:
         return {}
     from admemo.training.learnability import LearnabilityConfig
     kw = dict(run.init) or ({"tiny": p.sft["tiny"]} if "tiny" in p.sft else {})
-    return {"learnability": Stage([], lambda: LearnabilityConfig(
+    return {"learnability": Stage([], lambda: blocks.build(LearnabilityConfig,
         data=run.data, out=run.out / "learnability", window=p.window, seed=run.seed, eval_split=run.split,
         **{**kw, **p.learnability}).run(), estimates.LEARNABILITY_SECONDS)}
 
@@ -231,7 +233,7 @@ def portability_stage(run: AllwayRun) -> dict:
     if p.portability is None:
         return {}
     from admemo.portability.experiment import PortabilityConfig
-    return {"portability": Stage(["rl_ours_dacapo"], lambda: PortabilityConfig(
+    return {"portability": Stage(["rl_ours_dacapo"], lambda: blocks.build(PortabilityConfig,
         data=run.data, out=run.out / "portability", window=p.window, memory_model=run.out / "rl_ours_dacapo" / "model",
         seed=run.seed, split=run.split, **{**run.init, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
 
@@ -286,14 +288,14 @@ def perception(run: AllwayRun) -> None:
     from admemo.schema.io import read_clips
     p = run.p
     init = {"init": run.out / "text" / "model"} if p.pretrain is not None else {}
-    mk = SFTConfig.tiny_preset if p.tiny_configs else SFTConfig
+    mk = SFTConfig.tiny_preset if p.tiny_configs else functools.partial(blocks.build, SFTConfig)
     cfg = mk(data=run.data, out=run.out / "perception", task="perception", seed=run.seed, window=p.window,
              skip_invalid=run.skip_invalid, **{**{k: v for k, v in p.sft.items() if k == "tiny"}, **init, **p.perception})
     policy = load_policy(train_sft(cfg))
     policy.eval()
     clips = list(itertools.islice(read_clips(run.data / f"{run.split}.parquet",
-                                             on_invalid="skip" if cfg.skip_invalid else "raise"), PERCEPTION_CHECK_CLIPS))
-    write_json(cfg.out / "perception_check.json",
+                                             on_invalid="skip" if cfg.io.skip_invalid else "raise"), PERCEPTION_CHECK_CLIPS))
+    write_json(cfg.io.out / "perception_check.json",
                {"clips": len(clips), **perception_check(policy, policy.agent_spec, clips, seed=run.seed)})
 
 
@@ -302,7 +304,8 @@ def pretrain(run: AllwayRun) -> None:
     from admemo.training.pretrain import PretrainConfig, pretrain_text
     p = run.p
     tiny_kw = {"tiny": p.sft["tiny"]} if "tiny" in p.sft else {}
-    pretrain_text(PretrainConfig(out=run.out / "text", seed=run.seed, window=p.window, **{**tiny_kw, **p.pretrain}))
+    pretrain_text(blocks.build(PretrainConfig, out=run.out / "text", seed=run.seed, window=p.window,
+                               **{**tiny_kw, **p.pretrain}))
 
 
 def before_the_graph(run: AllwayRun, times: dict) -> list[str]:

@@ -23,12 +23,14 @@ mem. (SFT+Da Capo) rows are not run; scene categories come from the world's fami
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from admemo import blocks
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce.presets import GeneralPreset
 from admemo.reproduce.rows import GENERAL_ROWS, Row
@@ -54,11 +56,11 @@ class GeneralRun:
 
     @property
     def mk_sft(self):
-        return SFTConfig.tiny_preset if self.p.tiny_configs else SFTConfig
+        return SFTConfig.tiny_preset if self.p.tiny_configs else functools.partial(blocks.build, SFTConfig)
 
     @property
     def mk_rl(self):
-        return RLConfig.tiny_preset if self.p.tiny_configs else RLConfig
+        return RLConfig.tiny_preset if self.p.tiny_configs else functools.partial(blocks.build, RLConfig)
 
 
 def hard_split(src: Path, dst: Path, split: str = "sft") -> dict:
@@ -117,7 +119,7 @@ def learnability_stage(run: GeneralRun) -> dict:
     if p.learnability is None:
         return {}
     from admemo.training.learnability import LearnabilityConfig
-    return {"learnability": Stage([], lambda: LearnabilityConfig(
+    return {"learnability": Stage([], lambda: blocks.build(LearnabilityConfig,
         data=out / "data", out=out / "learnability", window=p.window, seed=run.seed, question="hard",
         **{**init, **({} if init else {"tiny": p.sft.get("tiny", {})}), **p.learnability}).run(),
         estimates.LEARNABILITY_SECONDS)}
@@ -135,7 +137,7 @@ def rl_stages(run: GeneralRun) -> dict:
 def eval_stages(run: GeneralRun) -> dict:
     """The eval of every row."""
     out, p = run.out, run.p
-    return {f"eval_{row.tag}": Stage([row.run], lambda row=row: evaluate(EvalConfig(
+    return {f"eval_{row.tag}": Stage([row.run], lambda row=row: evaluate(blocks.build(EvalConfig,
         model=out / row.run / "model", data=out / "data", out=out / "eval" / row.tag, memory_mode=row.memory_mode,
         reference_kind=row.reference_kind, horizon=p.window, question=row.question, seed=run.seed, name=row.tag,
         skip_invalid=run.skip_invalid, **p.eval)), estimates.evaluation(row.mode, "sft" if row.variant == "sft" else "rl"))
@@ -149,7 +151,7 @@ def portability_stage(run: GeneralRun) -> dict:
         return {}
     from admemo.portability.experiment import PortabilityConfig
     answerer = {"text_model": out / "text" / "model"} if p.pretrain is not None else {"init": out / "sft_none" / "model"}
-    return {"portability": Stage(["sft_none", "sft_ours", "sft_ours_unmerged"], lambda: PortabilityConfig(
+    return {"portability": Stage(["sft_none", "sft_ours", "sft_ours_unmerged"], lambda: blocks.build(PortabilityConfig,
         data=out / "data", out=out / "portability", window=p.window, memory_model=out / "sft_ours" / "model",
         unmerged_model=out / "sft_ours_unmerged" / "model", seed=run.seed,
         **{"question": "hard", **answerer, **p.portability}).run(), estimates.PORTABILITY_SECONDS)}
@@ -185,7 +187,7 @@ def sft_init(run: GeneralRun) -> dict:
 def pretrain(run: GeneralRun) -> None:
     from admemo.training.pretrain import PretrainConfig, pretrain_text
     tiny = {"tiny": run.p.sft["tiny"]} if "tiny" in run.p.sft else {}
-    pretrain_text(PretrainConfig(out=run.out / "text", seed=run.seed, window=run.p.window, world="general",
+    pretrain_text(blocks.build(PretrainConfig, out=run.out / "text", seed=run.seed, window=run.p.window, world="general",
                                  data=run.out / "data", **{**tiny, **run.p.pretrain}))
 
 

@@ -3,7 +3,9 @@
 An :class:`Overrides` subclass names the config it overrides (``config``, a ``"module:Class"`` reference resolved on
 first use) and holds some of its fields: ``SFT(epochs=5.0, tiny=TINY_MODEL)`` sets two fields of
 :class:`~admemo.training.sft.SFTConfig`. A name that is not a field of the config is refused when the object is made
-(a typo in a preset or in ``--overrides`` fails at once, not an hour later in the stage that reads it).
+(a typo in a preset or in ``--overrides`` fails at once, not an hour later in the stage that reads it). The names are
+flat: a field of one of the config's blocks (:mod:`admemo.blocks`) by its own name (``SFT(lr=1e-3, seed=1)``); the
+stages build their configs with :func:`admemo.blocks.build`, which routes each into its block.
 
 An override object reads as a mapping of the fields it sets (``"tiny" in p.sft``, ``p.eval.get("bootstrap")``,
 ``{**p.sft, **init}``), compares equal to a plain dict of the same values, and prints as that dict (the presets'
@@ -23,8 +25,10 @@ from admemo.errors import AdmemoError
 
 @cache
 def _fields(ref: str) -> frozenset[str]:
+    """The config's flat field names: its own and its blocks' (:func:`admemo.blocks.leaf_names`)."""
+    from admemo.blocks import leaf_names
     module, _, name = ref.partition(":")
-    return frozenset(f.name for f in dataclasses.fields(getattr(importlib.import_module(module), name)))
+    return frozenset(leaf_names(getattr(importlib.import_module(module), name)))
 
 
 class Overrides(Mapping[str, Any]):

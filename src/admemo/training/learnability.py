@@ -23,13 +23,14 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
+from admemo import blocks
 from admemo.agent.grammar import parse_answer
 from admemo.agent.memory import MemoryMode, prompt_memory
 from admemo.agent.prompts import STOP, AgentSpec, ClipFrames, answer_choice, answer_target, vqa_prompt
@@ -38,6 +39,7 @@ from admemo.metrics.bootstrap import bootstrap_cis, paired_bootstrap
 from admemo.schema.clip import world_of
 from admemo.schema.io import read_clips
 from admemo.atomic import write_json
+from admemo.blocks import Optim, RunIO, Sampling, Schedule
 from admemo.training.sft import SFTConfig, build_model, spec_for
 
 
@@ -45,32 +47,26 @@ from admemo.training.sft import SFTConfig, build_model, spec_for
 class LearnabilityConfig:
     """Two VQA-only trainings (reference memory vs none) with the same budget, then MCQ accuracy."""
 
-    data: Path = Path("data/allway")
-    """Dataset directory: trains on sft.parquet, answers ``eval_split``."""
-    out: Path | None = None
-    """Write ``learnability.json`` here (optional)."""
+    io: RunIO = field(default_factory=RunIO)
+    """Reads DATA (trains on the first MAX_CLIPS clips of sft.parquet, answers ``eval_split``); writes
+    ``learnability.json`` into OUT (optional)."""
     steps: int = 300
     """Optimiser steps per training (the budget)."""
     batch_size: int = 16
-    lr: float = 2e-3
-    warmup_steps: int = 20
-    min_lr_factor: float = 0.1
-    weight_decay: float = 0.01
-    grad_clip: float = 1.0
+    optim: Optim = field(default_factory=lambda: Optim(lr=2e-3))
+    """AdamW of both trainings."""
+    schedule: Schedule = field(default_factory=lambda: Schedule(warmup_steps=20, min_lr_factor=0.1))
+    """Cosine schedule with linear warm-up of both trainings."""
     window: int = 30
     """Memory horizon T (entries) of the reference-memory prompts."""
-    max_clips: int | None = None
-    """Training clips (first N of the SFT split)."""
     eval_split: str = "test"
     eval_clips: int | None = None
-    temperature: float = 0.0
-    """Answer decoding; 0 = greedy (one deterministic answer per clip)."""
-    max_new_tokens: int = 128
+    sampling: Sampling = field(default_factory=lambda: Sampling(temperature=0.0, top_p=1.0, max_new_tokens=128))
+    """Answer decoding; temperature 0 = greedy (one deterministic answer per clip)."""
     eval_batch: int = 32
     min_gain: float = 0.0
     """Pass when the paired CI's lower end of acc(reference) - acc(none) is above this (and reference beats chance)."""
     n_boot: int = 1000
-    seed: int = 0
     tiny: dict[str, int] = field(default_factory=dict)
     """TinyVLAConfig overrides (the same for both trainings; ignored with ``init``)."""
     init: Path | None = None
@@ -98,14 +94,14 @@ def _vqa_samples(spec: AgentSpec, clips) -> list[tuple]:
 
 
 def _build(cfg: LearnabilityConfig, clips):
-    torch.manual_seed(cfg.seed)
+    torch.manual_seed(cfg.io.seed)
     return build_model(SFTConfig(window=cfg.window, tiny=dict(cfg.tiny), init=cfg.init), clips)
 
 
 def train_vqa(cfg: LearnabilityConfig, model, samples: list[tuple]) -> list[float]:
     """``cfg.steps`` AdamW steps of per-token NLL on the VQA answers; returns the loss per step."""
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
-    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.warmup_steps, cfg.steps, min_lr_rate=cfg.min_lr_factor)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay, betas=(0.9, 0.95))
+    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.schedule.warmup_steps, cfg.steps, min_lr_rate=cfg.schedule.min_lr_factor)
     targets = [model.encode_response(t) for _, t in samples]
     bs = min(cfg.batch_size, len(samples))
     per_epoch = max(1, len(samples) // bs)
@@ -113,12 +109,12 @@ def train_vqa(cfg: LearnabilityConfig, model, samples: list[tuple]) -> list[floa
     model.train()
     for step in range(cfg.steps):
         epoch, b = divmod(step, per_epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(samples))[b * bs:(b + 1) * bs]
+        order = np.random.default_rng([cfg.io.seed, epoch]).permutation(len(samples))[b * bs:(b + 1) * bs]
         logp, mask = model([samples[i][0] for i in order], [targets[i] for i in order])
         loss = -(logp * mask).sum() / mask.sum().clamp(min=1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
         opt.step()
         sched.step()
         losses.append(float(loss.detach()))
@@ -133,11 +129,11 @@ def answer(cfg: LearnabilityConfig, model, clips, spec: AgentSpec, letter: bool 
     (decision-graph questions: the restated option, else the letter)."""
     samples = _vqa_samples(spec, clips)
     qs = [c.mcq for c in clips if c.mcq is not None]
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.io.seed)
     right, ok, by_letter = [], [], []
     for b0 in range(0, len(samples), cfg.eval_batch):
-        outs = model.generate([p for p, _ in samples[b0:b0 + cfg.eval_batch]], cfg.temperature, 1.0,
-                              cfg.max_new_tokens, STOP["vqa"], gen)
+        outs = model.generate([p for p, _ in samples[b0:b0 + cfg.eval_batch]], cfg.sampling.temperature,
+                              cfg.sampling.top_p, cfg.sampling.max_new_tokens, STOP["vqa"], gen)
         for q, o in zip(qs[b0:b0 + cfg.eval_batch], outs):
             p = parse_answer(o.text, len(q.options))
             ch = answer_choice(o.text, q.question, q.options)
@@ -180,10 +176,13 @@ def _verifier_accuracy(spec, clips) -> float:
 def vqa_learnability(cfg: LearnabilityConfig) -> dict:
     """Train with reference memory and with none; MCQ accuracy of both, their paired difference, pass/fail."""
     train_q = cfg.train_question or cfg.question
-    train = _asked(itertools.islice(read_clips(cfg.data / "sft.parquet"), cfg.max_clips), train_q)
-    test = _asked(itertools.islice(read_clips(cfg.data / f"{cfg.eval_split}.parquet"), cfg.eval_clips), cfg.question)
+    on_invalid = "skip" if cfg.io.skip_invalid else "raise"
+    train = _asked(itertools.islice(read_clips(cfg.io.data / "sft.parquet", on_invalid=on_invalid), cfg.io.max_clips),
+                   train_q)
+    test = _asked(itertools.islice(read_clips(cfg.io.data / f"{cfg.eval_split}.parquet", on_invalid=on_invalid),
+                                   cfg.eval_clips), cfg.question)
     if not train or not test:
-        raise ValueError(f"learnability check needs SFT and {cfg.eval_split} clips with questions in {cfg.data}")
+        raise ValueError(f"learnability check needs SFT and {cfg.eval_split} clips with questions in {cfg.io.data}")
     rows, t0 = {}, time.perf_counter()
     for mode in (MemoryMode.reference, MemoryMode.none):
         model = _build(cfg, train)
@@ -193,8 +192,8 @@ def vqa_learnability(cfg: LearnabilityConfig) -> dict:
         rows[mode.value] = dict(right=right, ok=ok, letter=by_letter, losses=losses)
     ones = np.ones(len(test))
     ref, none = (rows["reference"]["right"], ones), (rows["none"]["right"], ones)
-    d = paired_bootstrap(ref, none, cfg.n_boot, cfg.seed)
-    cis = bootstrap_cis({"reference": ref, "none": none}, cfg.n_boot, cfg.seed)
+    d = paired_bootstrap(ref, none, cfg.n_boot, cfg.io.seed)
+    cis = bootstrap_cis({"reference": ref, "none": none}, cfg.n_boot, cfg.io.seed)
     ref_spec = spec_for(model, MemoryMode.reference, cfg.window, "memory")
     reader = _reader_accuracy(ref_spec, test)
     chance = float(np.mean([len(c.mcq.correct) / len(c.mcq.options) for c in test]))
@@ -213,14 +212,14 @@ def vqa_learnability(cfg: LearnabilityConfig) -> dict:
         "reader_acc_reference": float(reader),
         "train_clips": len(train), "eval_clips": len(test), "seconds": time.perf_counter() - t0,
         "question": cfg.question, "train_question": train_q,
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in blocks.leaves(cfg).items()},
         "verdict": (f"{'PASS' if passed else 'FAIL'}: MCQ {100 * rows['reference']['right'].mean():.1f}% with reference "
                     f"memory vs {100 * rows['none']['right'].mean():.1f}% without (paired 95% CI of the difference "
                     f"[{100 * d.ci[0]:+.1f}, {100 * d.ci[1]:+.1f}] pp; chance {100 * chance:.1f}%)"
                     + ("" if passed else "; the model does not clearly read memory at this budget, so the memory rows "
                        "cannot show a memory effect")),
     }
-    if cfg.out is not None:
-        Path(cfg.out).mkdir(parents=True, exist_ok=True)
-        write_json(Path(cfg.out) / "learnability.json", report)
+    if cfg.io.out is not None:
+        Path(cfg.io.out).mkdir(parents=True, exist_ok=True)
+        write_json(Path(cfg.io.out) / "learnability.json", report)
     return report

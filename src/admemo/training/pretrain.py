@@ -70,6 +70,7 @@ from admemo.agent.grammar import TRAJ_START, parse_driving, render_driving, rend
 from admemo.agent.memory import MemoryMode
 from admemo.agent.prompts import STOP, AgentSpec, answer_choice, build_vqa, driving_text, mcq_target
 from admemo.atomic import write_json
+from admemo.blocks import Optim, Schedule
 from admemo.configfile import config_to_dict, save_config
 from admemo.curation.allway import VehicleEvents, arrival_mcq, cot_text, state_at
 from admemo.curation.memory import EGO, ROLES, entry_age_s, format_entry, vehicle_name
@@ -99,16 +100,10 @@ class PretrainConfig:
     after 1200 steps (module docstring)."""
     batch_size: int = 16
     """Generated samples per step."""
-    lr: float = 3e-3
-    """Peak learning rate (AdamW)."""
-    warmup_steps: int = 30
-    """Linear warm-up steps of the cosine schedule (transformers')."""
-    min_lr_factor: float = 0.1
-    """The cosine schedule ends at this fraction of the peak learning rate."""
-    weight_decay: float = 0.01
-    """AdamW weight decay."""
-    grad_clip: float = 1.0
-    """Gradient-norm clip."""
+    optim: Optim = field(default_factory=lambda: Optim(lr=3e-3))
+    """AdamW."""
+    schedule: Schedule = field(default_factory=lambda: Schedule(warmup_steps=30, min_lr_factor=0.1))
+    """Cosine schedule with linear warm-up (transformers')."""
     window: int = 30
     """Memory horizon T (entries) of the generated prompts (use the SFT window)."""
     keyframes: tuple[int, int] = (6, 20)
@@ -155,11 +150,10 @@ class PretrainConfig:
 
     def __post_init__(self):
         from admemo import checks
-        checks.positive(self, "lr", "grad_clip")
         checks.at_least(self, 1, "steps", "batch_size", "window", "save_every", "stop_after", "corpus_episodes")
         checks.at_least(self, 2, "short_keyframes")
-        checks.at_least(self, 0, "warmup_steps", "weight_decay", "eval_questions")
-        checks.unit_closed(self, "min_lr_factor", "curriculum", "two_car", "distractor", "memory_writing", "hard")
+        checks.at_least(self, 0, "eval_questions")
+        checks.unit_closed(self, "curriculum", "two_car", "distractor", "memory_writing", "hard")
         checks.seeds(self, "seed")
         checks.out_dir(self, "out")
         for name in ("keyframes", "keyframes_general"):
@@ -373,8 +367,8 @@ def pretrain_text(cfg: PretrainConfig) -> Path:
         torch.manual_seed(cfg.seed)
         model = build_text_model(cfg)
     spec = text_spec(model, cfg.window)
-    opt = torch.optim.AdamW(model.language_parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
-    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.warmup_steps, cfg.steps, min_lr_rate=cfg.min_lr_factor)
+    opt = torch.optim.AdamW(model.language_parameters(), lr=cfg.optim.lr, betas=(0.9, 0.95), weight_decay=cfg.optim.weight_decay)
+    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.schedule.warmup_steps, cfg.steps, min_lr_rate=cfg.schedule.min_lr_factor)
     step = 0
     if ckpt is not None:
         st = load_trainer_state(ckpt)
@@ -392,7 +386,7 @@ def pretrain_text(cfg: PretrainConfig) -> Path:
         loss = -(logp * mask).sum() / mask.sum().clamp(min=1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
         check_finite("train text", step + 1, cfg.out, loss=loss.detach(), grad_norm=gn)
         opt.step()
         sched.step()

@@ -21,17 +21,18 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import torch
 from tqdm import tqdm
 from transformers import get_cosine_with_min_lr_schedule_with_warmup
 
-from admemo import runid
+from admemo import blocks, runid
 from admemo.agent.memory import TRAINED_MODES, MemoryMode, TrainedMemoryMode, prompt_memory
 from admemo.agent.prompts import AgentSpec, ClipFrames, driving_prompt
 from admemo.agent.spec import spec_for
+from admemo.blocks import Optim, RunIO, Schedule
 from admemo.configfile import config_to_dict, save_config
 from admemo.defaults import WINDOW
 from admemo.distributed.config import ParallelConfig
@@ -50,10 +51,9 @@ log = logging.getLogger(__name__)
 class SFTConfig:
     """``admemo train sft``: supervised fine-tuning on the joint loss (eq. 2)."""
 
-    data: Path = Path("data/allway")
-    """Dataset directory (reads sft.parquet)."""
-    out: Path = Path("runs/sft")
-    """Run directory: checkpoint/, metrics.csv, sft_config.json, and the final model/."""
+    io: RunIO = field(default_factory=lambda: RunIO(out=Path("runs/sft")))
+    """Reads DATA/sft.parquet (its first MAX_CLIPS clips); writes the run directory OUT: checkpoint/, metrics.csv,
+    sft_config.json, and the final model/. The seed decides the model init, data order and sampling."""
     memory_mode: TrainedMemoryMode = MemoryMode.ours
     """What the driving prompts remember: nothing, the past CoT, or the past memory entries (AD-Memo)."""
     task: Literal["agent", "perception"] = "agent"
@@ -84,22 +84,16 @@ class SFTConfig:
     """Passes over the SFT samples (> 0; fractions allowed)."""
     batch_size: int = 128
     """Samples per optimiser step (global, over all ranks)."""
-    lr_lm: float = 1e-4
-    """Peak learning rate of the language model."""
+    optim: Optim = field(default_factory=lambda: Optim(lr=1e-4, weight_decay=0.1))
+    """AdamW; ``lr`` is the peak learning rate of the language model (``lr_vision`` the vision encoder's)."""
     lr_vision: float = 1e-5
     """Peak learning rate of the vision encoder."""
     betas: tuple[float, float] = (0.9, 0.95)
     """AdamW betas."""
     eps: float = 1e-8
     """AdamW epsilon."""
-    weight_decay: float = 0.1
-    """AdamW weight decay."""
-    warmup_steps: int = 100
-    """Linear warm-up steps of the cosine schedule."""
-    min_lr_factor: float = 0.01
-    """The cosine schedule ends at this fraction of the peak learning rates."""
-    grad_clip: float = 1.0
-    """Gradient-norm clip."""
+    schedule: Schedule = field(default_factory=lambda: Schedule(warmup_steps=100, min_lr_factor=0.01))
+    """Cosine schedule with linear warm-up, over both learning rates."""
     c1: float = 0.0
     """Memory-writing weight (1 for general driving, 0 for all-way stop)."""
     memwrite_all: bool = False
@@ -147,8 +141,6 @@ class SFTConfig:
     trajectory's share of the gradient is smaller; this weight can give it back. Not in the paper. Measured
     (docs/design.md 8e, standard data, one seed): 2 lowered the memory row's Avg. ADE by 0.14 m, left its stops as
     they were and cost MCQ; 1 in every preset."""
-    max_clips: int | None = None
-    """Use only the first N clips of sft.parquet (default: all)."""
     save_every: int = 200
     """Checkpoint every N optimiser steps (and at the end)."""
     max_steps: int | None = None
@@ -157,26 +149,22 @@ class SFTConfig:
     """Leave after this many steps with a checkpoint, as if killed (the schedule keeps its full length)."""
     resume: bool = False
     """Continue from OUT/checkpoint (exactly: same data order, RNG and schedule)."""
-    seed: int = 0
-    """Seed of the model init, data order and sampling."""
     tiny: dict[str, int] = field(default_factory=dict)
     """Overrides of the tiny model's config (TinyVLAConfig fields)."""
-    skip_invalid: bool = False
-    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
     dist: ParallelConfig = field(default_factory=ParallelConfig)
     """Parallelism, precision, gradient checkpointing, LoRA and checkpoint format (docs/scale.md)."""
+
+    former_field_names: ClassVar[dict[str, str]] = {"lr_lm": "lr"}
+    """Fields renamed since a config file could hold them (old -> new; :mod:`admemo.configfile` reads both)."""
 
     def __post_init__(self):
         from admemo import checks
         checks.choice(self, "memory_mode", MemoryMode, TRAINED_MODES)
-        checks.positive(self, "epochs", "lr_lm", "grad_clip", "eps")
-        checks.at_least(self, 1, "window", "micro_batches", "batch_size", "save_every", "max_clips", "max_steps",
-                        "stop_after")
-        checks.at_least(self, 0, "warmup_steps", "text_vqa", "lr_vision", "weight_decay", "c1", "c2", "perception")
-        checks.unit_closed(self, "min_lr_factor", "memory_noise", "memory_dropout", "text_vqa_hard")
+        checks.positive(self, "epochs", "eps")
+        checks.at_least(self, 1, "window", "micro_batches", "batch_size", "save_every", "max_steps", "stop_after")
+        checks.at_least(self, 0, "text_vqa", "lr_vision", "c1", "c2", "perception")
+        checks.unit_closed(self, "memory_noise", "memory_dropout", "text_vqa_hard")
         checks.positive(self, "traj_weight")
-        checks.seeds(self, "seed")
-        checks.out_dir(self, "out")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail(self, "betas", "two numbers in [0, 1)", self.betas)
 
@@ -188,9 +176,9 @@ class SFTConfig:
     @staticmethod
     def tiny_preset(**kw) -> "SFTConfig":
         """CPU preset for the tiny VLA: larger learning rates, small batch, short warm-up, window 30."""
-        base = dict(batch_size=32, lr_lm=2e-3, lr_vision=2e-3, warmup_steps=20, weight_decay=0.01, window=30)
+        base = dict(batch_size=32, lr=2e-3, lr_vision=2e-3, warmup_steps=20, weight_decay=0.01, window=30)
         base.update(kw)
-        return SFTConfig(**base)
+        return blocks.build(SFTConfig, **base)
 
     def run(self) -> Path:
         """Train, then log the end-of-run summary (:func:`admemo.training.report.run_summary`; for the agent task
@@ -200,8 +188,8 @@ class SFTConfig:
         path = train_sft(self)
         from admemo.distributed.env import init_distributed
         if init_distributed().main and path.name == "model":
-            dec = decode_check(path, self.data, seed=self.seed) if self.task == "agent" else None
-            run_summary(f"train sft ({self.task})", self.out, path, time.perf_counter() - t0,
+            dec = decode_check(path, self.io.data, seed=self.io.seed) if self.task == "agent" else None
+            run_summary(f"train sft ({self.task})", self.io.out, path, time.perf_counter() - t0,
                         ("loss", "nll_driving", "nll_vqa", "tokens_per_s"), dec)
         return path
 
@@ -282,7 +270,7 @@ def rehearsal(model, cfg: SFTConfig, step: int, world: str = "allway") -> list[S
         return []
     from admemo.training.pretrain import PretrainConfig, draw_episode, text_spec, vqa_text_sample
     pc, spec = PretrainConfig(window=cfg.window), text_spec(model, cfg.window)
-    rng = np.random.default_rng([cfg.seed, 4, step])
+    rng = np.random.default_rng([cfg.io.seed, 4, step])
     if world == "general":
         from admemo.training.text_general import general_batch
         return [SFTSample(p, t, cfg.c2, "text_vqa") for p, t in
@@ -307,7 +295,7 @@ def noisy_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSamp
     ``cfg.memory_noise`` (:func:`~admemo.training.memory_noise.perturb_entries`; target and weight kept): a pure
     function of (seed, step) and the batch."""
     from admemo.training.memory_noise import perturb_entries
-    rng = np.random.default_rng([cfg.seed, 5, step])
+    rng = np.random.default_rng([cfg.io.seed, 5, step])
     return _with_prompt_memory(spec, batch, clips, frames, rng, cfg.memory_noise,
                                lambda clip, k: perturb_entries(prompt_memory(spec, clip, k), rng))
 
@@ -315,7 +303,7 @@ def noisy_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSamp
 def dropped_memory(spec: AgentSpec, cfg: SFTConfig, step: int, batch: list[SFTSample], clips, frames) -> list[SFTSample]:
     """The batch of step ``step`` with each driving sample's prompt memory left out with probability
     ``cfg.memory_dropout`` (target and weight kept): a pure function of (seed, step) and the batch."""
-    return _with_prompt_memory(spec, batch, clips, frames, np.random.default_rng([cfg.seed, 6, step]),
+    return _with_prompt_memory(spec, batch, clips, frames, np.random.default_rng([cfg.io.seed, 6, step]),
                                cfg.memory_dropout, lambda clip, k: [])
 
 
@@ -344,16 +332,17 @@ def train_sft(cfg: SFTConfig) -> Path:
     rank, world = env.rank, env.world
     if cfg.batch_size < world:
         raise AdmemoError(f"--batch-size {cfg.batch_size} is smaller than the {world} ranks: every rank needs a sample")
-    seed_everything(cfg.seed)
-    cfg.out.mkdir(parents=True, exist_ok=True)
+    seed_everything(cfg.io.seed)
+    cfg.io.out.mkdir(parents=True, exist_ok=True)
     run_cfg = cfg  # as given (a resume below points init at the checkpoint)
     report = SkipReport()
-    check_disjoint_splits(cfg.data)  # no clip in two splits (a leak into the test split)
-    clips = list(itertools.islice(read_clips(cfg.data / "sft.parquet", on_invalid="skip" if cfg.skip_invalid else "raise",
-                                             report=report), cfg.max_clips))
+    check_disjoint_splits(cfg.io.data)  # no clip in two splits (a leak into the test split)
+    on_invalid = "skip" if cfg.io.skip_invalid else "raise"
+    clips = list(itertools.islice(read_clips(cfg.io.data / "sft.parquet", on_invalid=on_invalid, report=report),
+                                  cfg.io.max_clips))
     if not clips:
-        raise AdmemoError(f"no SFT clips in {cfg.data / 'sft.parquet'}" + (f" ({report.summary()})" if report.count else ""))
-    ckpt = find_checkpoint(cfg.out) if cfg.resume else None  # also finds a swap cut short by a kill
+        raise AdmemoError(f"no SFT clips in {cfg.io.data / 'sft.parquet'}" + (f" ({report.summary()})" if report.count else ""))
+    ckpt = find_checkpoint(cfg.io.out) if cfg.resume else None  # also finds a swap cut short by a kill
     resuming = ckpt is not None
     sharded = resuming and dck.is_sharded(ckpt)
     if resuming and not sharded:  # a full checkpoint is a model directory
@@ -367,7 +356,7 @@ def train_sft(cfg: SFTConfig) -> Path:
         cams, fpc = data_cameras(clips[0], cfg.cameras, cfg.frames_per_camera)
     spec = spec_for(model, cfg.memory_mode, cfg.window).replace(cameras=list(cams), frames_per_camera=list(fpc),
                                                                 response_order=cfg.response_order)
-    stamp_model(model, spec, clips[0], "sft" if cfg.task == "agent" else "perception", cfg.out, config_to_dict(run_cfg))
+    stamp_model(model, spec, clips[0], "sft" if cfg.task == "agent" else "perception", cfg.io.out, config_to_dict(run_cfg))
     dev = env.device
     markers = traj_marker_ids(model)
     par = Parallel(model, cfg.dist, env)  # LoRA, gradient checkpointing, device, DDP / FSDP
@@ -378,19 +367,20 @@ def train_sft(cfg: SFTConfig) -> Path:
     steps_per_epoch = max(1, len(index) // cfg.batch_size)
     total = int(np.ceil(cfg.epochs * steps_per_epoch)) if cfg.max_steps is None else min(cfg.max_steps, int(np.ceil(cfg.epochs * steps_per_epoch)))
     opt = torch.optim.AdamW(par.param_groups([(model.vision_parameters(), cfg.lr_vision),
-                                              (model.language_parameters(), cfg.lr_lm)]),
-                            betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.weight_decay)
+                                              (model.language_parameters(), cfg.optim.lr)]),
+                            betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.optim.weight_decay)
     # transformers' schedule: linear warm-up from 0 over warmup_steps, then cosine to min_lr_factor x lr
-    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.warmup_steps, total, min_lr_rate=cfg.min_lr_factor)
+    sched = get_cosine_with_min_lr_schedule_with_warmup(opt, cfg.schedule.warmup_steps, total,
+                                                        min_lr_rate=cfg.schedule.min_lr_factor)
     if rank == 0 and not resuming:
         from admemo.training.report import schedule_warnings
-        schedule_warnings("train sft", total, cfg.warmup_steps, len(index), cfg.batch_size)
+        schedule_warnings("train sft", total, cfg.schedule.warmup_steps, len(index), cfg.batch_size)
     step = dck.restore(ckpt, model, opt, sharded, sched) if resuming else 0
     lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
     save_sharded = cfg.dist.sharded_checkpoints() or lora is not None  # LoRA adapters resume from a sharded one
-    logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if rank == 0 else None
+    logger = MetricLogger(cfg.io.out, resume=resuming, resume_step=step) if rank == 0 else None
     if rank == 0:  # one writer: two ranks renaming the same temporary file race
-        save_config(cfg.out / "sft_config.json", run_cfg, command="train sft")
+        save_config(cfg.io.out / "sft_config.json", run_cfg, command="train sft")
     cache: dict = {}
 
     def sample(ci, si):
@@ -405,7 +395,7 @@ def train_sft(cfg: SFTConfig) -> Path:
     while step < total:
         t_step = time.perf_counter()
         epoch, b = divmod(step, steps_per_epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(index))
+        order = np.random.default_rng([cfg.io.seed, epoch]).permutation(len(index))
         chosen = order[b * cfg.batch_size:(b + 1) * cfg.batch_size]
         batch = [sample(*index[i]) for i in chosen]
         if cfg.memory_noise > 0 and cfg.memory_mode is MemoryMode.ours and cfg.task == "agent":
@@ -442,8 +432,8 @@ def train_sft(cfg: SFTConfig) -> Path:
             plain = nll if tw is None else -(logp * mask).sum(1)  # the log shows the unweighted NLL
             per_tok.append((plain / mask.sum(1).clamp(min=1)).detach())
         per_tok = torch.cat(per_tok)
-        gn = par.clip_grad_norm(cfg.grad_clip)
-        check_finite("train sft", step + 1, cfg.out, loss=loss, grad_norm=gn)  # NaN / inf: stop, checkpoint kept
+        gn = par.clip_grad_norm(cfg.optim.grad_clip)
+        check_finite("train sft", step + 1, cfg.io.out, loss=loss, grad_norm=gn)  # NaN / inf: stop, checkpoint kept
         opt.step()
         sched.step()
         step += 1
@@ -463,20 +453,20 @@ def train_sft(cfg: SFTConfig) -> Path:
         stop = cfg.stop_after is not None and step >= cfg.stop_after
         if step % cfg.save_every == 0 or step == total or stop:
             extra = {"memory_mode": cfg.memory_mode, "window": cfg.window}
-            check_weights("train sft", step, cfg.out, model)  # never a checkpoint of NaN weights
+            check_weights("train sft", step, cfg.io.out, model)  # never a checkpoint of NaN weights
             if save_sharded:
-                dck.save_sharded(cfg.out, model, opt, sched, step, extra, env, lora)
+                dck.save_sharded(cfg.io.out, model, opt, sched, step, extra, env, lora)
             elif rank == 0:
-                save_checkpoint(cfg.out, model, opt, sched, step, extra)
+                save_checkpoint(cfg.io.out, model, opt, sched, step, extra)
         if stop:
             bar.close()
-            return cfg.out / "checkpoint"
+            return cfg.io.out / "checkpoint"
     bar.close()
     if report.count and rank == 0:
         log.warning("train sft: %s", report.summary())
-    par.save_model(cfg.out / "model")
+    par.save_model(cfg.io.out / "model")
     if rank == 0:
         logger.close()
     if world > 1:
         torch.distributed.barrier()
-    return cfg.out / "model"
+    return cfg.io.out / "model"

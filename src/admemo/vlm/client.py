@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Literal
 
+from admemo.blocks import Endpoint
 from admemo.errors import AdmemoError, StopRun
 from admemo.vlm.accounting import Accounting, Prices, Usage
 from admemo.vlm.cache import RequestCache, request_key
@@ -77,21 +78,17 @@ class MalformedReply(AdmemoError):
 class VLMConfig:
     """An endpoint and how to call it. Prices are US$ per 1M tokens (0 = free, e.g. your own vLLM)."""
 
-    base_url: str
-    """e.g. http://localhost:8000/v1"""
+    endpoint: Endpoint
+    """Where (an http:// or https:// URL, e.g. http://localhost:8000/v1), the key's variable (servers without auth
+    accept any value, e.g. EMPTY), requests in flight at once, timeout per request (s)."""
     model: str
     """The model name the endpoint serves (vLLM: ``--served-model-name``, default the HF repo id)."""
-    api_key_env: str = "OPENAI_API_KEY"
-    """Environment variable holding the key (servers without auth accept any value, e.g. EMPTY)."""
-    timeout_s: float = 60.0
-    """Per request, s."""
     max_retries: int = 3
     """Retries of a request after 429, 5xx, a timeout or a connection error."""
     backoff_s: float = 1.0
     """First wait before a retry, s (doubling each time)."""
     max_backoff_s: float = 30.0
     """Longest wait between retries when the server gives no Retry-After, s."""
-    concurrency: int = 4
     cache_dir: Path | None = None
     """Reply cache folder; None = no cache."""
     temperature: float = 0.0
@@ -109,21 +106,21 @@ class VLMConfig:
 
     def __post_init__(self):
         from admemo import checks
-        if not isinstance(self.base_url, str) or not self.base_url.startswith(("http://", "https://")):
-            checks.fail(self, "base_url", "an http:// or https:// URL", self.base_url)
+        url = self.endpoint.base_url
+        if not isinstance(url, str) or not url.startswith(("http://", "https://")):
+            checks.fail(self, "base_url", "an http:// or https:// URL", url)
         if not isinstance(self.model, str) or not self.model.strip():
             checks.fail(self, "model", "a model name the endpoint serves", self.model)
-        checks.positive(self, "timeout_s")
         checks.at_least(self, 0, "max_retries", "backoff_s", "max_backoff_s", "max_retry_after_s",
                         "max_consecutive_failures", "temperature", "price_prompt_per_mtok", "price_completion_per_mtok")
-        checks.at_least(self, 1, "concurrency", "max_tokens")
+        checks.at_least(self, 1, "max_tokens")
         checks.unit_open_closed(self, "top_p")
 
     def worst_case_call_s(self) -> float:
         """Longest one call can take before it fails: every try timing out, every wait at its cap (s)."""
         waits = sum(max(min(self.max_backoff_s, self.backoff_s * 2 ** a), self.max_retry_after_s)
                     for a in range(self.max_retries))
-        return (self.max_retries + 1) * self.timeout_s + waits
+        return (self.max_retries + 1) * self.endpoint.timeout_s + waits
 
 
 @dataclass(frozen=True)
@@ -169,18 +166,18 @@ class VLMClient:
 
     def __init__(self, cfg: VLMConfig):
         openai = require_openai()
-        key = os.environ.get(cfg.api_key_env)
+        key = os.environ.get(cfg.endpoint.api_key_env)
         if not key:
-            raise AdmemoError(f"the openai backend reads its API key from the environment variable {cfg.api_key_env}, "
+            raise AdmemoError(f"the openai backend reads its API key from the environment variable {cfg.endpoint.api_key_env}, "
                               "which is not set (local servers without auth accept any value, e.g. EMPTY)")
         if len(key) < MIN_KEY_CHARS:
-            raise AdmemoError(f"the API key in {cfg.api_key_env} has {len(key)} characters, fewer than {MIN_KEY_CHARS}: "
+            raise AdmemoError(f"the API key in {cfg.endpoint.api_key_env} has {len(key)} characters, fewer than {MIN_KEY_CHARS}: "
                               "too short to keep out of files (local servers without auth accept any value, e.g. EMPTY)")
         self.cfg = cfg
         self._key = key
         self._openai = openai
-        self._client = openai.OpenAI(base_url=cfg.base_url, api_key=key, timeout=cfg.timeout_s, max_retries=0)
-        self._sem = threading.BoundedSemaphore(max(1, cfg.concurrency))
+        self._client = openai.OpenAI(base_url=cfg.endpoint.base_url, api_key=key, timeout=cfg.endpoint.timeout_s, max_retries=0)
+        self._sem = threading.BoundedSemaphore(max(1, cfg.endpoint.concurrency))
         self._lock = threading.Lock()
         self.cache = RequestCache(cfg.cache_dir) if cfg.cache_dir is not None else None
         self.stats: Counter = Counter()
@@ -202,7 +199,7 @@ class VLMClient:
         return body
 
     def key(self, body: dict) -> str:
-        return request_key(self.cfg.base_url, body)
+        return request_key(self.cfg.endpoint.base_url, body)
 
     def scrub(self, text) -> str:
         """``text`` with the API key replaced by ``***`` (every occurrence, whatever the key's length)."""
@@ -238,7 +235,7 @@ class VLMClient:
         limit = self.cfg.max_consecutive_failures
         if limit and n >= limit:
             where = f"; its replies are kept in {self.cache.root}" if self.cache is not None else ""
-            raise EndpointDown(f"{self.cfg.base_url}: {n} calls in a row failed (max_consecutive_failures={limit}; "
+            raise EndpointDown(f"{self.cfg.endpoint.base_url}: {n} calls in a row failed (max_consecutive_failures={limit}; "
                                f"last: {why[:300]}); stopping{where}, finished work is kept: rerun to resume")
 
     def check_endpoint(self) -> None:
@@ -252,18 +249,18 @@ class VLMClient:
             ids = [m.id for m in self._client.models.list()]
         except o.APIStatusError as e:
             if e.status_code in (401, 403):
-                raise EndpointError(f"{c.base_url}: HTTP {e.status_code}: the endpoint refused the key in "
-                                    f"{c.api_key_env} ({self.scrub(e.message)[:200]})") from None
+                raise EndpointError(f"{c.endpoint.base_url}: HTTP {e.status_code}: the endpoint refused the key in "
+                                    f"{c.endpoint.api_key_env} ({self.scrub(e.message)[:200]})") from None
             log.info("%s: GET /models answered HTTP %d; the model %r is not checked before the job",
-                     c.base_url, e.status_code, c.model)
+                     c.endpoint.base_url, e.status_code, c.model)
             return
         except o.APITimeoutError:
-            raise EndpointError(f"{c.base_url}: no answer within {c.timeout_s} s to GET /models (is the server up?)") from None
+            raise EndpointError(f"{c.endpoint.base_url}: no answer within {c.endpoint.timeout_s} s to GET /models (is the server up?)") from None
         except o.APIConnectionError as e:
-            raise EndpointError(f"{c.base_url}: cannot connect ({self.scrub(e)[:200]}); is the server up at this "
+            raise EndpointError(f"{c.endpoint.base_url}: cannot connect ({self.scrub(e)[:200]}); is the server up at this "
                                 "URL?") from None
         if c.model not in ids:
-            raise AdmemoError(f"{c.base_url}: does not serve model {c.model!r} (it lists {sorted(ids)[:20]})")
+            raise AdmemoError(f"{c.endpoint.base_url}: does not serve model {c.model!r} (it lists {sorted(ids)[:20]})")
 
     # -- sending ----------------------------------------------------------------------------------
     def post(self, body: dict) -> str:
@@ -281,22 +278,22 @@ class VLMClient:
             except o.APIStatusError as e:
                 if e.status_code != 429 and e.status_code < 500:
                     self.count("failures")
-                    raise EndpointError(f"{c.base_url}: HTTP {e.status_code}: {self.scrub(e.message)[:300]}") from None
+                    raise EndpointError(f"{c.endpoint.base_url}: HTTP {e.status_code}: {self.scrub(e.message)[:300]}") from None
                 why, hint = f"HTTP {e.status_code}", _retry_after_s(e.response.headers)
                 if hint is not None and hint > c.max_retry_after_s:
                     self.count("failures")
-                    raise EndpointError(f"{c.base_url}: {why} asking to retry after {hint:g} s, longer than "
+                    raise EndpointError(f"{c.endpoint.base_url}: {why} asking to retry after {hint:g} s, longer than "
                                         f"max_retry_after_s ({c.max_retry_after_s:g} s); this request fails") from None
             except o.APITimeoutError:
-                why = f"timeout after {c.timeout_s} s"
+                why = f"timeout after {c.endpoint.timeout_s} s"
             except o.APIConnectionError as e:
                 why = f"connection error ({self.scrub(e)[:200]})"
             if attempt == c.max_retries:
                 self.count("failures")
-                raise EndpointError(f"{c.base_url}: {why}, still failing after {c.max_retries} retries") from None
+                raise EndpointError(f"{c.endpoint.base_url}: {why}, still failing after {c.max_retries} retries") from None
             self.count("retries")
             wait = hint if hint is not None else min(c.max_backoff_s, c.backoff_s * 2 ** attempt)
-            log.info("%s: %s; retry %d/%d in %.2f s", c.base_url, why, attempt + 1, c.max_retries, wait)
+            log.info("%s: %s; retry %d/%d in %.2f s", c.endpoint.base_url, why, attempt + 1, c.max_retries, wait)
             time.sleep(wait)
         raise AssertionError("unreachable")
 
@@ -323,7 +320,7 @@ class VLMClient:
             content, usage, finish = parse_reply(reply)
         except MalformedReply as e:
             self.count("malformed")
-            err = MalformedReply(f"{self.cfg.base_url} ({label or 'request'}): malformed reply: {self.scrub(e)}")
+            err = MalformedReply(f"{self.cfg.endpoint.base_url} ({label or 'request'}): malformed reply: {self.scrub(e)}")
             err.reply = reply[:2000]
             if not judged:
                 self.failed(str(err))
@@ -339,9 +336,9 @@ class VLMClient:
 
     def map(self, fn: Callable, items: list) -> list:
         """``[fn(x) for x in items]`` on ``concurrency`` threads, in order (the first exception propagates)."""
-        if len(items) <= 1 or self.cfg.concurrency <= 1:
+        if len(items) <= 1 or self.cfg.endpoint.concurrency <= 1:
             return [fn(x) for x in items]
-        with ThreadPoolExecutor(self.cfg.concurrency) as ex:
+        with ThreadPoolExecutor(self.cfg.endpoint.concurrency) as ex:
             return list(ex.map(fn, items))
 
     def log_summary(self, who: str = "vlm") -> None:

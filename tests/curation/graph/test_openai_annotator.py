@@ -13,6 +13,7 @@ import pytest
 
 pytest.importorskip("openai")
 
+from admemo.blocks import build
 from admemo.curation.graph import schemas as s  # noqa: E402
 from admemo.curation.graph.annotators import make_annotator  # noqa: E402
 from admemo.curation.graph.annotators.base import GroundTruth  # noqa: E402
@@ -187,7 +188,7 @@ def test_config_object_and_accounting(server, annotator, kf, monkeypatch):
     clip, gt, ref, images = kf
     from admemo.curation.graph.annotators.openai import OpenAIAnnotator
     monkeypatch.setenv(KEY_ENV, KEY)
-    ann = OpenAIAnnotator(VLMConfig(server.url, "replay-vlm", api_key_env=KEY_ENV, price_prompt_per_mtok=1e5))
+    ann = OpenAIAnnotator(build(VLMConfig, base_url=server.url, model="replay-vlm", api_key_env=KEY_ENV, price_prompt_per_mtok=1e5))
     ann.act(s.ActionInput(ref, images, (), s.MotionLabel("slow", "keep lane")), gt)
     t = ann.client.accounting.totals()
     assert t["requests"] == 1 and t["cost_usd"] == pytest.approx(10 * 1e5 / 1e6)

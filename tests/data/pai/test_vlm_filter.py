@@ -8,6 +8,7 @@ import pytest
 
 pytest.importorskip("openai")
 
+from admemo.blocks import build
 from admemo.data.pai.build import PaiConfig, build_pai  # noqa: E402
 from admemo.errors import AdmemoError  # noqa: E402
 from admemo.vlm import EndpointError  # noqa: E402
@@ -76,7 +77,7 @@ def test_requests_are_the_answerers_so_an_earlier_runs_cache_still_answers(tmp_p
     cfg = PaiConfig(root=tmp_path, out=tmp_path / "o", vlm_url="http://127.0.0.1:9/v1", vlm_model="vlm",
                     vlm_key_env="ADMEMO_TEST_KEY", vlm_width=32)
     filt = make_filter(cfg)
-    old = OpenAIAnswerer(OpenAIConfig(base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
+    old = OpenAIAnswerer(build(OpenAIConfig, base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
                                       cache_dir=cfg.out / "vlm_cache", concurrency=1, max_tokens=64))
     frames = np.random.default_rng(0).integers(0, 255, (4, 8, 16, 3), dtype=np.uint8)
     body = filt.request_body(frames)

@@ -101,8 +101,10 @@ class AllwayFilter:
 
 def make_filter(cfg) -> AllwayFilter:
     """The filter of a :class:`~admemo.data.pai.build.PaiConfig` with ``vlm_url`` set."""
+    from admemo.blocks import Endpoint
     from admemo.vlm.client import VLMClient, VLMConfig
 
-    client = VLMClient(VLMConfig(base_url=cfg.vlm_url, model=cfg.vlm_model, api_key_env=cfg.vlm_key_env,
-                                 cache_dir=cfg.out / "vlm_cache", concurrency=1, temperature=0.0, max_tokens=MAX_TOKENS))
+    endpoint = Endpoint(base_url=cfg.vlm_url, api_key_env=cfg.vlm_key_env, concurrency=1)
+    client = VLMClient(VLMConfig(endpoint, cfg.vlm_model, cache_dir=cfg.out / "vlm_cache", temperature=0.0,
+                                 max_tokens=MAX_TOKENS))
     return AllwayFilter(client, cfg.cameras[0], cfg.vlm_width, cfg.out / "vlm_decisions.jsonl")

@@ -71,7 +71,7 @@ def record_advantages():
 
     def step_rows(res, cfg, env, clip_pos):
         rows, pos, total = inner(res, cfg, env, clip_pos)
-        path = Path(cfg.out) / ADV_FILE.format(rank=env.rank)
+        path = Path(cfg.io.out) / ADV_FILE.format(rank=env.rank)
         step = all_max(env, _lines(path))
         line = [[res.clips[r.clip].clip_id, r.rollout, r.step, p, list(r.ids), adv.tolist()]
                 for (r, adv), p in zip(rows, pos)]

@@ -32,10 +32,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from admemo import runid
+from admemo import blocks, runid
 from admemo.agent.memory import TRAINED_MODES, MemoryMode, TrainedMemoryMode
+from admemo.blocks import Optim, RunIO, Sampling
 from admemo.configfile import config_to_dict, save_config
-from admemo.defaults import MAX_NEW_TOKENS, TEMPERATURE, TOP_P, WINDOW
+from admemo.defaults import WINDOW
 from admemo.distributed.config import ParallelConfig
 from admemo.errors import AdmemoError
 from admemo.metrics.core import ade_per_rollout
@@ -57,10 +58,9 @@ class RLConfig:
 
     init: Path
     """The SFT model directory (also the frozen KL reference)."""
-    data: Path = Path("data/allway")
-    """Dataset directory (reads rl.parquet)."""
-    out: Path = Path("runs/rl")
-    """Run directory: checkpoint/, metrics.csv, rl_config.json, and the final model/."""
+    io: RunIO = field(default_factory=lambda: RunIO(out=Path("runs/rl")))
+    """Reads DATA/rl.parquet; writes the run directory OUT: checkpoint/, metrics.csv, rl_config.json, and the final
+    model/. The seed decides the clip sampling and the rollouts."""
     memory_mode: TrainedMemoryMode = MemoryMode.ours
     """Memory the rollouts carry (as the SFT model was trained)."""
     variant: Literal["dacapo", "capo", "capo_const", "grpo_traj"] = "dacapo"
@@ -75,16 +75,12 @@ class RLConfig:
     """Rollouts per clip (the group)."""
     lam: float = 0.5
     """lambda_VQA."""
-    lr: float = 3e-6
-    """AdamW learning rate (constant)."""
+    optim: Optim = field(default_factory=lambda: Optim(lr=3e-6))
+    """AdamW (constant learning rate)."""
     betas: tuple[float, float] = (0.9, 0.999)
     """AdamW betas."""
     eps: float = 1e-6
     """AdamW epsilon."""
-    weight_decay: float = 0.01
-    """AdamW weight decay."""
-    grad_clip: float = 1.0
-    """Gradient-norm clip."""
     accum_rows: int = 60
     """Sample rows per optimiser step (a multiple of micro_batch)."""
     eps_low: float = 0.20
@@ -95,24 +91,14 @@ class RLConfig:
     """Weight of the k3 KL to the frozen SFT model."""
     is_cap: float = 2.0
     """Cap of the truncated importance weight (sampler vs pi_old)."""
-    temperature: float = TEMPERATURE
-    """Sampling temperature of the rollouts (0 = greedy)."""
-    top_p: float = TOP_P
-    """Nucleus threshold of the rollouts, in (0, 1]."""
-    max_new_tokens: int = MAX_NEW_TOKENS
-    """Most tokens per generated response."""
+    sampling: Sampling = field(default_factory=Sampling)
+    """Decoding of the rollouts."""
     micro_batch: int = 20
     """Rows per forward pass (a divisor of accum_rows; the paper's 60-row intervals take 3)."""
-    max_clips: int | None = None
-    """Use only the first N clips of rl.parquet (default: all)."""
     save_every: int = 20
     """Checkpoint every N RL steps (and at the end)."""
     resume: bool = False
     """Continue from OUT/checkpoint."""
-    seed: int = 0
-    """Seed of clip sampling and rollouts."""
-    skip_invalid: bool = False
-    """Skip invalid clips (counted, reasons listed at the end) instead of refusing the file."""
     sampling_seeds: Literal["shared", "per_request"] = "shared"
     """Randomness of the rollouts: ``shared``, one generator for the step's batch (a rollout depends on the batch it
     is in); ``per_request``, a seed per (clip, rollout, step) from the step's seed (vLLM's per-request seed;
@@ -139,7 +125,7 @@ class RLConfig:
         """CPU preset: larger learning rate, small groups and batches, window 30."""
         base = dict(steps=8, clips_per_step=4, k=6, lr=2e-4, accum_rows=192, micro_batch=64, window=30, max_new_tokens=48)
         base.update(kw)
-        return RLConfig(**base)
+        return blocks.build(RLConfig, **base)
 
     def run(self) -> Path:
         """Train, then log the end-of-run summary (:func:`admemo.training.report.run_summary`: the last step's
@@ -147,22 +133,18 @@ class RLConfig:
         from admemo.training.report import run_summary
         t0 = time.perf_counter()
         path = train_rl(self)
-        run_summary(f"train rl ({self.variant})", self.out, path, time.perf_counter() - t0,
+        run_summary(f"train rl ({self.variant})", self.io.out, path, time.perf_counter() - t0,
                     ("reward", "l2", "vqa_acc", "decode_rate"))
         return path
 
     def __post_init__(self):
         from admemo import checks
         checks.choice(self, "memory_mode", MemoryMode, TRAINED_MODES)
-        checks.at_least(self, 1, "steps", "clips_per_step", "window", "accum_rows", "micro_batch", "max_new_tokens",
-                        "max_clips", "save_every")
+        checks.at_least(self, 1, "steps", "clips_per_step", "window", "accum_rows", "micro_batch", "save_every")
         checks.at_least(self, 2, "k")  # a group of one has no baseline: every advantage would be 0
-        checks.at_least(self, 0, "temperature", "lam", "weight_decay", "kl_coef")
+        checks.at_least(self, 0, "lam", "kl_coef")
         checks.unit_open(self, "eps_low")  # the ratio's lower clip 1 - eps_low must stay in (0, 1)
-        checks.positive(self, "lr", "grad_clip", "eps", "is_cap", "eps_high")
-        checks.unit_open_closed(self, "top_p")
-        checks.seeds(self, "seed")
-        checks.out_dir(self, "out")
+        checks.positive(self, "eps", "is_cap", "eps_high")
         if not all(0 <= b < 1 for b in self.betas):
             checks.fail(self, "betas", "two numbers in [0, 1)", self.betas)
         if self.accum_rows % self.micro_batch:
@@ -232,7 +214,7 @@ def _update(par, opt, cfg, env, rows, pos, total, old, refs, stats, step) -> int
             idx = chunks[0] if chunks and pad else ([0] if pad else chunks[c])
             chunk = [rows[i] for i in idx]
             with par.sync(last=c == n_chunks - 1):
-                lp, mask = par([r.prompt for r, _ in chunk], [r.ids for r, _ in chunk], cfg.temperature)
+                lp, mask = par([r.prompt for r, _ in chunk], [r.ids for r, _ in chunk], cfg.sampling.temperature)
                 old_lp, ref_lp = _aligned([old[i] for i in idx], lp, mask), _aligned([refs[i] for i in idx], lp, mask)
                 adv = _aligned([ad for _, ad in chunk], torch.zeros_like(lp), mask)
                 roll = _aligned([torch.tensor(r.logps) for r, _ in chunk], lp, mask)
@@ -243,8 +225,8 @@ def _update(par, opt, cfg, env, rows, pos, total, old, refs, stats, step) -> int
                 for k in ("kl", "clip_frac"):
                     stats[k] += st.get(k, 0.0) * len(idx) / total
                 stats["loss"] += float(loss.detach()) * len(idx) / total
-        stats["grad_norm"] += par.clip_grad_norm(cfg.grad_clip)
-        check_finite("train rl", step + 1, cfg.out, loss=stats["loss"], grad_norm=stats["grad_norm"])
+        stats["grad_norm"] += par.clip_grad_norm(cfg.optim.grad_clip)
+        check_finite("train rl", step + 1, cfg.io.out, loss=stats["loss"], grad_norm=stats["grad_norm"])
         opt.step()
         n_updates += 1
     return n_updates
@@ -278,16 +260,17 @@ def train_rl(cfg: RLConfig) -> Path:
                           "rollouts depend on the batch, which the ranks split)")
     if env.world > cfg.clips_per_step:
         raise AdmemoError(f"--clips-per-step {cfg.clips_per_step} is smaller than the {env.world} ranks: every rank needs a clip")
-    seed_everything(cfg.seed)
-    cfg.out.mkdir(parents=True, exist_ok=True)
+    seed_everything(cfg.io.seed)
+    cfg.io.out.mkdir(parents=True, exist_ok=True)
     report = SkipReport()
-    check_disjoint_splits(cfg.data)  # no clip in two splits (a leak into the test split)
-    clips = [c for c in itertools.islice(read_clips(cfg.data / "rl.parquet", on_invalid="skip" if cfg.skip_invalid else "raise",
-                                                    report=report), cfg.max_clips) if c.mcq is not None]
+    check_disjoint_splits(cfg.io.data)  # no clip in two splits (a leak into the test split)
+    on_invalid = "skip" if cfg.io.skip_invalid else "raise"
+    clips = [c for c in itertools.islice(read_clips(cfg.io.data / "rl.parquet", on_invalid=on_invalid, report=report),
+                                         cfg.io.max_clips) if c.mcq is not None]
     if not clips:
-        raise AdmemoError(f"no RL clips with a question in {cfg.data / 'rl.parquet'}"
+        raise AdmemoError(f"no RL clips with a question in {cfg.io.data / 'rl.parquet'}"
                           + (f" ({report.summary()})" if report.count else ""))
-    ckpt = find_checkpoint(cfg.out) if cfg.resume else None  # also finds a swap cut short by a kill
+    ckpt = find_checkpoint(cfg.io.out) if cfg.resume else None  # also finds a swap cut short by a kill
     resuming = ckpt is not None
     sharded = resuming and dck.is_sharded(ckpt)
     model = dck.load_skeleton(ckpt / "skeleton") if sharded else load_policy(ckpt if resuming else cfg.init)
@@ -297,7 +280,7 @@ def train_rl(cfg: RLConfig) -> Path:
     # the SFT model's own format (cameras, frames, bins) with this run's memory mode and window
     spec = model.agent_spec.replace(memory_mode=cfg.memory_mode, window=cfg.window) if model.agent_spec is not None \
         else spec_for(model, cfg.memory_mode, cfg.window)
-    stamp_model(model, spec, clips[0], "rl", cfg.out, config_to_dict(cfg))
+    stamp_model(model, spec, clips[0], "rl", cfg.io.out, config_to_dict(cfg))
     fsdp = env.group and cfg.dist.strategy == "fsdp"
     # the rollout engine: the trainer's own module, or (FSDP: a sharded module cannot generate) a plain copy
     infer = None
@@ -306,8 +289,8 @@ def train_rl(cfg: RLConfig) -> Path:
         infer = copy.deepcopy(model).to(env.device).eval()
     par = Parallel(model, cfg.dist, env)
     ref_par = Parallel(ref, cfg.dist, env, train=False)
-    opt = torch.optim.AdamW(par.param_groups([(list(model.parameters()), cfg.lr)]), betas=cfg.betas, eps=cfg.eps,
-                            weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(par.param_groups([(list(model.parameters()), cfg.optim.lr)]), betas=cfg.betas, eps=cfg.eps,
+                            weight_decay=cfg.optim.weight_decay)
     if cfg.engine == "vllm":  # built from the SFT model directory; the current weights are pushed before each step
         engine = make_engine("vllm", model, model_dir=cfg.init, gpu_memory_utilization=cfg.vllm_gpu_memory,
                              sleep=cfg.vllm_sleep, seed=env.rank)
@@ -317,27 +300,27 @@ def train_rl(cfg: RLConfig) -> Path:
         step = dck.restore(ckpt, model, opt, sharded) if resuming else 0
         lora = dict(r=cfg.dist.lora_rank, alpha=cfg.dist.lora_alpha, dropout=cfg.dist.lora_dropout) if cfg.dist.lora_rank else None
         save_sharded = cfg.dist.sharded_checkpoints() or lora is not None
-        logger = MetricLogger(cfg.out, resume=resuming, resume_step=step) if env.main else None
+        logger = MetricLogger(cfg.io.out, resume=resuming, resume_step=step) if env.main else None
         if env.main:
-            save_config(cfg.out / "rl_config.json", cfg, command="train rl")
+            save_config(cfg.io.out / "rl_config.json", cfg, command="train rl")
         bar = tqdm(total=cfg.steps, initial=step, desc=f"rl[{cfg.variant}/{cfg.memory_mode}]", disable=not env.main)
         while step < cfg.steps:
             t0 = time.perf_counter()
-            rng = np.random.default_rng([cfg.seed, step])
+            rng = np.random.default_rng([cfg.io.seed, step])
             batch = [clips[i] for i in rng.choice(len(clips), min(cfg.clips_per_step, len(clips)), replace=False)]
             seed = int(rng.integers(2**31))
             mine = rank_share(len(batch), env)  # a clip's K rollouts stay together on one rank
             if not getattr(engine, "colocated", False):
                 engine.sync_weights(par.named_weights())  # the weights of the last update, before this step's rollouts
             model.eval()
-            res = run_rollouts(model, spec, [batch[i] for i in mine], cfg.k, cfg.temperature, cfg.top_p,
+            res = run_rollouts(model, spec, [batch[i] for i in mine], cfg.k, cfg.sampling.temperature, cfg.sampling.top_p,
                                None if cfg.sampling_seeds == "per_request" else torch.Generator().manual_seed(seed),
-                               cfg.max_new_tokens, engine=engine, seed=seed if cfg.sampling_seeds == "per_request" else None)
+                               cfg.sampling.max_new_tokens, engine=engine, seed=seed if cfg.sampling_seeds == "per_request" else None)
             t_roll = time.perf_counter() - t0
             rows, pos, total = _step_rows(res, cfg, env, mine)
             n_score = padded_count(env, -(-len(rows) // cfg.micro_batch)) if fsdp else None
-            old = _score_rows(par, rows, cfg.micro_batch, cfg.temperature, n_score)
-            refs = _score_rows(ref_par, rows, cfg.micro_batch, cfg.temperature, n_score)
+            old = _score_rows(par, rows, cfg.micro_batch, cfg.sampling.temperature, n_score)
+            refs = _score_rows(ref_par, rows, cfg.micro_batch, cfg.sampling.temperature, n_score)
             model.train()
             stats = {"loss": 0.0, "kl": 0.0, "clip_frac": 0.0, "grad_norm": 0.0}
             n_updates = _update(par, opt, cfg, env, rows, pos, total, old, refs, stats, step) if total else 0
@@ -350,11 +333,11 @@ def train_rl(cfg: RLConfig) -> Path:
                                   "rollouts_per_s": m["records"] / t_roll, "step_s": time.perf_counter() - t0})
             bar.update(1)
             if step % cfg.save_every == 0 or step == cfg.steps:
-                check_weights("train rl", step, cfg.out, model)  # never a checkpoint of NaN weights
+                check_weights("train rl", step, cfg.io.out, model)  # never a checkpoint of NaN weights
                 if save_sharded:
-                    dck.save_sharded(cfg.out, model, opt, None, step, {"variant": cfg.variant}, env, lora)
+                    dck.save_sharded(cfg.io.out, model, opt, None, step, {"variant": cfg.variant}, env, lora)
                 elif env.main:
-                    save_checkpoint(cfg.out, model, opt, None, step, {"variant": cfg.variant})
+                    save_checkpoint(cfg.io.out, model, opt, None, step, {"variant": cfg.variant})
         bar.close()
     finally:
         engine.close()
@@ -362,7 +345,7 @@ def train_rl(cfg: RLConfig) -> Path:
         logger.close()
     if report.count and env.main:
         log.warning("train rl: %s", report.summary())
-    par.save_model(cfg.out / "model")
+    par.save_model(cfg.io.out / "model")
     if env.group:
         torch.distributed.barrier()
-    return cfg.out / "model"
+    return cfg.io.out / "model"

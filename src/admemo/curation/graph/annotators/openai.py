@@ -37,6 +37,7 @@ import json
 import threading
 from collections import Counter
 
+from admemo.blocks import build
 from admemo.curation.graph import schemas as s
 from admemo.curation.graph.annotators.base import Annotator, GroundTruth
 from admemo.curation.graph.grammar import EGO, NOUNS, PREDICATES, STATIC_PREDICATES, class_of, noun_phrase
@@ -179,7 +180,7 @@ class OpenAIAnnotator(Annotator):
             url = base_url or endpoint
             if not url or not model:
                 raise AdmemoError("the openai annotator needs an endpoint (--endpoint URL) and a model (--model NAME)")
-            config = VLMConfig(url, model, **vlm)
+            config = build(VLMConfig, base_url=url, model=model, **vlm)
         if ground_with not in ("tracks", "vlm"):
             raise AdmemoError(f"the openai annotator's ground_with={ground_with!r}: use 'tracks' or 'vlm'")
         self.client = VLMClient(config)
