@@ -59,7 +59,7 @@ def test_config_json_round_trip(cfg, tmp_path):
     save_config(tmp_path / "c.json", cfg, command="x")
     assert load_config(type(cfg), tmp_path / "c.json") == cfg
     if isinstance(cfg, SFTConfig):  # real JSON types, not str(v)
-        assert d["window"] == 30 and d["betas"] == [0.8, 0.9] and d["data"] == "d" and d["tiny"] == {"hidden_size": 32}
+        assert d["window"] == 30 and d["betas"] == [0.8, 0.9] and d["io"]["data"] == "d" and d["tiny"] == {"hidden_size": 32}
 
 
 def test_config_flag_reloads_and_flags_override(tmp_path):

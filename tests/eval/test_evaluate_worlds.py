@@ -1,10 +1,10 @@
 """`admemo eval` in both worlds: which keyframes, FDE / corner with CIs, memory metrics, question selection."""
 
-import dataclasses
 
 import numpy as np
 import pytest
 
+from admemo import blocks
 from admemo.blocks import build
 from admemo.atomic import strict_json
 from admemo.errors import AdmemoError
@@ -85,7 +85,7 @@ def test_general_eval_uses_every_keyframe_and_reports_table3(general_clips, tmp_
     assert all(c.mcq is not None for c in general_clips) and "mcq_acc" in r["metrics"] and "mcq_acc_letter" in r["metrics"]
     assert "MCQ by letter" in md and len(r["ci95"]["mcq_acc_letter"]) == 2
     # forced all-way rule on general clips: fewer (or equal) keyframes, never more
-    r2 = evaluate(dataclasses.replace(cfg, out=tmp_path / "e2", keyframes="before_stop"), policy)
+    r2 = evaluate(blocks.replace(cfg, out=tmp_path / "e2", keyframes="before_stop"), policy)
     assert r2["keyframes_evaluated"] == int(sum(before_stop_mask(c).sum() for c in general_clips))
 
 

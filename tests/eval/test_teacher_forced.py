@@ -1,4 +1,3 @@
-import dataclasses
 import json
 import re
 
@@ -6,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from admemo import blocks
 from admemo.blocks import build
 from admemo.agent.prompts import ClipFrames
 from admemo.eval.evaluate import EvalConfig, before_stop_mask, evaluate
@@ -60,7 +60,7 @@ def test_eval_teacher_forced_writes_traj_nll_tf(tiny_model_factory, tiny_data, t
     assert lo <= r["metrics"]["traj_nll_tf"] <= hi
     env = json.loads((tmp_path / "e" / "metrics.json").read_text())["environment"]  # what the numbers depend on
     assert env["packages"]["torch"] == torch.__version__ and env["torch_threads"] == torch.get_num_threads()
-    evaluate(dataclasses.replace(cfg, out=tmp_path / "f", teacher_forced=False), policy)
+    evaluate(blocks.replace(cfg, out=tmp_path / "f", teacher_forced=False), policy)
     assert "traj_nll_tf" not in load_predictions(tmp_path / "f" / "predictions.npz")  # off by default
 
 

@@ -50,8 +50,8 @@ def test_reduced_reproduce(tmp_path):
     # seeds: SFT seeds 0 and 2, each with its Da Capo run of the main rows; the seed-level test in the claims
     for run in ("rl_ours_dacapo_sft2_s0", "rl_none_dacapo_sft2_s0"):
         assert (out / "eval" / run / "predictions.npz").exists(), run
-    assert json.loads((out / "rl_ours_dacapo_sft2_s0" / "rl_config.json").read_text())["config"]["seed"] == 0
-    assert json.loads((out / "sft_none_seed2" / "sft_config.json").read_text())["config"]["seed"] == 2
+    assert json.loads((out / "rl_ours_dacapo_sft2_s0" / "rl_config.json").read_text())["config"]["io"]["seed"] == 0
+    assert json.loads((out / "sft_none_seed2" / "sft_config.json").read_text())["config"]["io"]["seed"] == 2
     assert (out / "eval" / "sft_ours_seed2_reference" / "predictions.npz").exists() and not (out / "sft_ours_seed0").exists()
     seeds = tables[tables.index("## Rows over seeds"):]
     assert "| AD-Memo (Ours) | SFT 2, RL 0 |" in seeds and "| No mem. (SFT only) | SFT 2 |" in seeds
