@@ -26,3 +26,24 @@ def test_general_rate_leaves_out_a_null_interval():
     assert _fmt_rate(0.5, [0.25, 0.75]) == "50.00% [25.0, 75.0]"
     assert _fmt_rate(0.5, [None, 0.75]) == "50.00%"
     assert _fmt_rate(None, [0.1, 0.2]) == "N/A"
+
+
+def _fmt_rate_before(v, ci) -> str:
+    """general_report._fmt_rate as it was written before it called allway_report.pct."""
+    import numpy as np
+
+    from admemo.atomic import num
+    v = num(v)
+    if not np.isfinite(v):
+        return "N/A"
+    finite = ci is not None and len(ci) == 2 and all(np.isfinite([num(c) for c in ci]))
+    return f"{100 * v:.2f}%" + (f" [{100 * num(ci[0]):.1f}, {100 * num(ci[1]):.1f}]" if finite else "")
+
+
+def test_fmt_rate_prints_what_it_printed_before_pct():
+    nan, inf = float("nan"), float("inf")
+    values = [0.0, 0.5, 0.12345, 1.0, 0.99995, -0.25, None, nan, inf]
+    cis = [None, [0.1, 0.9], [0.04449, 0.95551], [None, 0.5], [0.2, nan], [inf, 0.3], [0.1], []]
+    for v in values:
+        for ci in cis:
+            assert _fmt_rate(v, ci) == _fmt_rate_before(v, ci), (v, ci)

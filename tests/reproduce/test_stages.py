@@ -175,3 +175,11 @@ def test_a_long_stage_is_reported_while_it_runs(tmp_path, capfd, monkeypatch):
     run_stages(tmp_path, {"slow": ([], lambda: time.sleep(1.0)), "quick": ([], lambda: None)}, workers=2)
     beats = [ln for ln in capfd.readouterr().out.splitlines() if "running: " in ln]
     assert beats and all(ln.startswith("[reproduce] running: slow (") for ln in beats)
+
+
+def test_stage_graph_of_merges_the_builders_in_order():
+    from admemo.reproduce.stages import Stage, stage_graph_of
+    first = lambda run: {"a": Stage([], lambda: run), "b": Stage(["a"], lambda: None)}  # noqa: E731
+    second = lambda run: {"c": Stage(["b"], lambda: None), "a": Stage([], lambda: None, 5.0)}  # noqa: E731
+    g = stage_graph_of((first, second), "run")
+    assert list(g) == ["a", "b", "c"] and g["a"].seconds == 5.0 and g["c"].deps == ["b"]

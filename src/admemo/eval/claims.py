@@ -245,11 +245,6 @@ def phase_section(out: Path, row_tags: dict[str, str], clips, rows: set[str], se
             "not in the paper)\n\n" + "\n\n".join(parts) + "\n\n")
 
 
-FRAMES_TABLE_ROWS = ("No mem. (SFT only)", STEPS_ROW, "AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "No mem. (SFT+Da Capo)",
-                     "AD-Memo (Ours)")
-"""Model rows of the frames-only table (those present)."""
-
-
 def frames_only_section(sums: Units, clips, train_clips, results: dict[str, dict], n_boot: int = 4000,
                         seed: int = 0, records: dict | None = None) -> str:
     """tables.md section "The question that needs memory": the frames-only baselines beside the model rows, on the

@@ -27,7 +27,7 @@ from admemo.eval.seeds import SeedPlan, rl_run, sft_eval, sft_run
 from admemo.reproduce.presets import Preset
 from admemo.reproduce.rows import ABLATION_ROWS, MATCHED_ROWS, RL_ROWS, SFT_ROWS, Row
 from admemo.reproduce import estimates
-from admemo.reproduce.stages import Stage, run_stage, run_stages
+from admemo.reproduce.stages import Stage, run_stage, run_stages, stage_graph_of
 from admemo.atomic import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -275,10 +275,7 @@ STAGE_BUILDERS = (learnability_stage, sft_stages, seed_sft_stages, matched_sft_s
 
 def stage_graph(run: AllwayRun) -> dict:
     """The stages after the text pretraining and the perception warm-up."""
-    stages: dict = {}
-    for build_part in STAGE_BUILDERS:
-        stages.update(build_part(run))
-    return stages
+    return stage_graph_of(STAGE_BUILDERS, run)
 
 
 def perception(run: AllwayRun) -> None:

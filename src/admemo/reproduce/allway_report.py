@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from admemo.eval import memory_use
-from admemo.eval.claims import (DACAPO_ROW, FRAMES_TABLE_ROWS, claims_section, claims_table, frames_only_section,
-                                phase_section, waiting_section)
+from admemo.eval.claims import (DACAPO_ROW, claims_section, claims_table, frames_only_section, phase_section,
+                                waiting_section)
 from admemo.eval.memory import MEMORY_KEYS
 from admemo.eval.seeds import SeedPlan, per_seed_table
 from admemo.metrics.table import markdown_table
 from admemo.reproduce.allway import AllwayRun, lam_tag, sweep_modes
-from admemo.reproduce.rows import (ABLATION_ROWS, MATCHED_ROWS, MATCHED_TABLE, MEMORY_ROWS, QUALITATIVE_ROWS, ROW_TAGS,
-                                   SFT_ROWS, TABLE1_KEYS, TABLE2_ROWS)
+from admemo.reproduce.rows import (ABLATION_ROWS, FRAMES_TABLE_ROWS, MATCHED_ROWS, MATCHED_TABLE, MEMORY_ROWS,
+                                   QUALITATIVE_ROWS, ROW_TAGS, SFT_ROWS, TABLE1_KEYS, TABLE2_ROWS)
 from admemo.atomic import num, write_json
 from admemo.training.common import environment
 

@@ -35,7 +35,7 @@ from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce.presets import GeneralPreset
 from admemo.reproduce.rows import GENERAL_ROWS, Row
 from admemo.reproduce import estimates
-from admemo.reproduce.stages import Stage, run_stage, run_stages
+from admemo.reproduce.stages import Stage, run_stage, run_stages, stage_graph_of
 from admemo.atomic import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -168,10 +168,8 @@ STAGE_BUILDERS = (sft_stages, learnability_stage, rl_stages, eval_stages, portab
 
 
 def stage_graph(run: GeneralRun) -> dict:
-    stages: dict = {}
-    for build_part in STAGE_BUILDERS:
-        stages.update(build_part(run))
-    return stages
+    """The stages of the graph, from :data:`STAGE_BUILDERS`."""
+    return stage_graph_of(STAGE_BUILDERS, run)
 
 
 def sft_init(run: GeneralRun) -> dict:

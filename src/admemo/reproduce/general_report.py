@@ -18,9 +18,10 @@ from admemo.eval.evaluate import GENERAL_KEYS
 from admemo.metrics.bootstrap import NO_DIFF, align_clips, difference_table, paired_bootstrap
 from admemo.metrics.predictions import clip_metric_sums, load_predictions
 from admemo.metrics.table import RATE_KEYS, markdown_table
+from admemo.reproduce.allway_report import pct
 from admemo.reproduce.general import GeneralRun
 from admemo.reproduce.rows import GENERAL_ROWS, TABLE3_ROWS, tags
-from admemo.atomic import num, write_json
+from admemo.atomic import write_json
 
 TAGS = tags(GENERAL_ROWS)
 """Row name -> eval tag."""
@@ -224,11 +225,11 @@ def _portability_md(out: Path) -> str:
 
 def _fmt_rate(v, ci) -> str:
     """A rate with its CI; "N/A" where the report stores null (NaN / no value), the CI left out where it does."""
-    v = num(v)
-    if not np.isfinite(v):
-        return "N/A"
-    finite = ci is not None and len(ci) == 2 and all(np.isfinite([num(c) for c in ci]))
-    return f"{100 * v:.2f}%" + (f" [{100 * num(ci[0]):.1f}, {100 * num(ci[1]):.1f}]" if finite else "")
+    rate = pct(v, ".2f")
+    if rate == "N/A":
+        return rate
+    bounds = [pct(c) for c in ci] if ci is not None and len(ci) == 2 else ["N/A"]
+    return f"{rate}%" + (f" [{bounds[0]}, {bounds[1]}]" if "N/A" not in bounds else "")
 
 
 def _chance(out: Path, tag: str) -> float:

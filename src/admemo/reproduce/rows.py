@@ -102,6 +102,9 @@ MEMORY_ROWS = ("AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "AD-Memo (Ours)",
 MATCHED_TABLE = ("No mem. (SFT only)", STEPS_ROW, "AD-Memo (SFT only)", C1_0_ROW, "No mem. (SFT+Da Capo)", STEPS_RL_ROW,
                  "AD-Memo (Ours)")
 """Rows of the compute-matched table, in its order."""
+FRAMES_TABLE_ROWS = ("No mem. (SFT only)", STEPS_ROW, "AD-Memo (SFT only)", "AD-Memo (SFT+ref. mem)", "No mem. (SFT+Da Capo)",
+                     "AD-Memo (Ours)")
+"""Model rows of the frames-only table (those present; :func:`admemo.eval.claims.frames_only_section`)."""
 QUALITATIVE_ROWS = (("no memory", "none"), ("CoT as memory", "cot"), ("AD-Memo", "ours"))
 """Qualitative figure: its label -> the memory mode whose Da Capo model it shows."""
 TABLE1_KEYS = ["min_ade", "avg_ade", "ml_ade", "stop_sr", "go_sr", "d_pos", "d_dur", "roll", "mcq_acc", "mcq_acc_wait"]

@@ -64,6 +64,15 @@ def estimated_seconds(stage) -> float:
     return float(stage[2]) if len(stage) > 2 else DEFAULT_SECONDS
 
 
+def stage_graph_of(builders, run) -> Stages:
+    """The graph of a reproduction: the stages each of ``builders`` (functions ``run -> {name: Stage}``) makes for
+    ``run``, merged in their order (the order of the dict is the scheduler's tie-break)."""
+    stages: Stages = {}
+    for build_part in builders:
+        stages.update(build_part(run))
+    return stages
+
+
 def seconds_of(stages: Stages):
     """name -> estimated seconds of the stages of ``stages``."""
     return lambda name: estimated_seconds(stages[name])
