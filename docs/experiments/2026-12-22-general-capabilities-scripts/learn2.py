@@ -12,11 +12,12 @@ from admemo.schema.io import read_clips
 from admemo.training.learnability import LearnabilityConfig, _asked, _build, _vqa_samples, train_vqa
 from admemo.training.sft import spec_for
 from admemo.training.text_general import answer_breakdown
+from admemo.blocks import build
 
 init, out, steps = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
-cfg = LearnabilityConfig(data=Path("runs/dev101/data"), init=Path(init), question="hard", window=30, steps=steps)
-train = _asked(read_clips(cfg.data / "sft.parquet"), "hard")
-ev = _asked(read_clips(cfg.data / "val.parquet"), "hard") + _asked(read_clips(cfg.data / "test.parquet"), "hard")
+cfg = build(LearnabilityConfig, data=Path("runs/dev101/data"), init=Path(init), question="hard", window=30, steps=steps)
+train = _asked(read_clips(cfg.io.data / "sft.parquet"), "hard")
+ev = _asked(read_clips(cfg.io.data / "val.parquet"), "hard") + _asked(read_clips(cfg.io.data / "test.parquet"), "hard")
 out.mkdir(parents=True, exist_ok=True)
 res = {"train_clips": len(train), "eval_clips": len(ev), "steps": steps}
 
