@@ -6,7 +6,7 @@ Optim(lr=2e-3))``) and reads it as ``cfg.optim.lr``. The blocks:
 - :class:`Optim`: AdamW's learning rate, weight decay and gradient clip (the trainers);
 - :class:`Schedule`: the linear warm-up and cosine floor of a learning-rate schedule;
 - :class:`Sampling`: temperature, top-p and token budget of generation;
-- :class:`Endpoint`: an OpenAI-compatible endpoint (URL, key variable, concurrency, timeout);
+- :class:`Endpoint`: an OpenAI-compatible endpoint (URL, key variable, concurrency, timeout, retries);
 - :class:`RunIO`: the dataset read, the run directory written, the seed, the clip limit and what to do with an
   invalid clip.
 
@@ -96,7 +96,7 @@ class Sampling(Block):
 @_FLAT
 @dataclass(frozen=True)
 class Endpoint(Block):
-    """An OpenAI-compatible endpoint: where, which key, how many requests at once, how long to wait."""
+    """An OpenAI-compatible endpoint: where, which key, how many requests at once, how long to wait, how to retry."""
 
     base_url: str | None = None
     """OpenAI-compatible endpoint URL (``http://host:port/v1``)."""
@@ -106,10 +106,17 @@ class Endpoint(Block):
     """Requests in flight at once."""
     timeout_s: float = 60.0
     """Seconds one request may take."""
+    max_retries: int = 3
+    """Retries of a request after 429, 5xx, a timeout or a connection error."""
+    backoff_s: float = 1.0
+    """First wait before a retry, s (doubling each time)."""
+    max_backoff_s: float = 30.0
+    """Longest wait between retries when the server gives no Retry-After, s."""
 
     def __post_init__(self):
         checks.positive(self, "timeout_s")
         checks.at_least(self, 1, "concurrency")
+        checks.at_least(self, 0, "max_retries", "backoff_s", "max_backoff_s")
 
 
 @_FLAT

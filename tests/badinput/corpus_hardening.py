@@ -410,6 +410,7 @@ def _general_openai(reply=None, models=("replay-vlm",), down: bool = False, endp
     def run(tmp: Path) -> Result:
         from admemo.curation.graph.annotators import make_annotator
         from admemo.data import general
+        from admemo.blocks import leaf_names
         from admemo.vlm.client import VLMConfig
         from tests.vlm.replay_server import ReplayServer
         os.environ[KEY_ENV] = os.environ["OPENAI_API_KEY"] = KEY
@@ -419,7 +420,7 @@ def _general_openai(reply=None, models=("replay-vlm",), down: bool = False, endp
         try:
             argv = ["data", "general", "--out", str(out), "--clips", "2", "--shard-size", "2", "--annotator", "openai"]
             if endpoint:
-                known = {f.name for f in dataclasses.fields(VLMConfig)}
+                known = set(leaf_names(VLMConfig))  # its own fields and its endpoint block's
                 kw = {k: v for k, v in (SMALL_BOUNDS if bounds is None else bounds).items() if k in known}
                 general._ANNOTATOR.clear()
                 general._ANNOTATOR[("openai", url, "replay-vlm")] = make_annotator(

@@ -37,9 +37,6 @@ class OpenAIConfig:
     endpoint: Endpoint
     """The OpenAI-compatible endpoint (e.g. http://localhost:8000/v1)."""
     model: str
-    max_retries: int = 3
-    backoff_s: float = 1.0
-    max_backoff_s: float = 30.0
     cache_dir: Path | None = None
     temperature: float = 0.0
     max_tokens: int = 256
@@ -54,8 +51,8 @@ class OpenAIConfig:
 
     def vlm(self) -> VLMConfig:
         """The shared client's config (no seed or top_p in the request: the answerer's cache keys stay)."""
-        return VLMConfig(self.endpoint, self.model, self.max_retries, self.backoff_s, self.max_backoff_s,
-                         self.cache_dir, self.temperature, None, self.max_tokens,
+        return VLMConfig(self.endpoint, self.model, cache_dir=self.cache_dir, temperature=self.temperature, top_p=None,
+                         max_tokens=self.max_tokens,
                          price_prompt_per_mtok=self.price_prompt_per_mtok,
                          price_completion_per_mtok=self.price_completion_per_mtok)
 

@@ -83,12 +83,6 @@ class VLMConfig:
     accept any value, e.g. EMPTY), requests in flight at once, timeout per request (s)."""
     model: str
     """The model name the endpoint serves (vLLM: ``--served-model-name``, default the HF repo id)."""
-    max_retries: int = 3
-    """Retries of a request after 429, 5xx, a timeout or a connection error."""
-    backoff_s: float = 1.0
-    """First wait before a retry, s (doubling each time)."""
-    max_backoff_s: float = 30.0
-    """Longest wait between retries when the server gives no Retry-After, s."""
     cache_dir: Path | None = None
     """Reply cache folder; None = no cache."""
     temperature: float = 0.0
@@ -111,16 +105,17 @@ class VLMConfig:
             checks.fail(self, "base_url", "an http:// or https:// URL", url)
         if not isinstance(self.model, str) or not self.model.strip():
             checks.fail(self, "model", "a model name the endpoint serves", self.model)
-        checks.at_least(self, 0, "max_retries", "backoff_s", "max_backoff_s", "max_retry_after_s",
+        checks.at_least(self, 0, "max_retry_after_s",
                         "max_consecutive_failures", "temperature", "price_prompt_per_mtok", "price_completion_per_mtok")
         checks.at_least(self, 1, "max_tokens")
         checks.unit_open_closed(self, "top_p")
 
     def worst_case_call_s(self) -> float:
         """Longest one call can take before it fails: every try timing out, every wait at its cap (s)."""
-        waits = sum(max(min(self.max_backoff_s, self.backoff_s * 2 ** a), self.max_retry_after_s)
-                    for a in range(self.max_retries))
-        return (self.max_retries + 1) * self.endpoint.timeout_s + waits
+        e = self.endpoint
+        waits = sum(max(min(e.max_backoff_s, e.backoff_s * 2 ** a), self.max_retry_after_s)
+                    for a in range(e.max_retries))
+        return (e.max_retries + 1) * e.timeout_s + waits
 
 
 @dataclass(frozen=True)
@@ -267,7 +262,7 @@ class VLMClient:
         """The reply body text of one request, with the retries of the module docstring."""
         o, c = self._openai, self.cfg
         extra = {k: v for k, v in body.items() if k not in ("model", "messages")}
-        for attempt in range(c.max_retries + 1):
+        for attempt in range(c.endpoint.max_retries + 1):
             hint = None
             try:
                 with self._sem:
@@ -288,12 +283,12 @@ class VLMClient:
                 why = f"timeout after {c.endpoint.timeout_s} s"
             except o.APIConnectionError as e:
                 why = f"connection error ({self.scrub(e)[:200]})"
-            if attempt == c.max_retries:
+            if attempt == c.endpoint.max_retries:
                 self.count("failures")
-                raise EndpointError(f"{c.endpoint.base_url}: {why}, still failing after {c.max_retries} retries") from None
+                raise EndpointError(f"{c.endpoint.base_url}: {why}, still failing after {c.endpoint.max_retries} retries") from None
             self.count("retries")
-            wait = hint if hint is not None else min(c.max_backoff_s, c.backoff_s * 2 ** attempt)
-            log.info("%s: %s; retry %d/%d in %.2f s", c.endpoint.base_url, why, attempt + 1, c.max_retries, wait)
+            wait = hint if hint is not None else min(c.endpoint.max_backoff_s, c.endpoint.backoff_s * 2 ** attempt)
+            log.info("%s: %s; retry %d/%d in %.2f s", c.endpoint.base_url, why, attempt + 1, c.endpoint.max_retries, wait)
             time.sleep(wait)
         raise AssertionError("unreachable")
 
