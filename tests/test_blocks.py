@@ -48,9 +48,11 @@ OLD_DEFAULTS = [
     (BenchCmd("waymoqa", Path("d"), Path("o"), answerer="hf", hf_model=M, frames_root=M),
      dict(base_url=None, api_key_env="OPENAI_API_KEY", concurrency=4, timeout_s=60.0)),
     (build(OpenAIConfig, base_url="http://x/v1", model="m"),
-     dict(api_key_env="OPENAI_API_KEY", concurrency=4, timeout_s=60.0, temperature=0.0)),
+     dict(api_key_env="OPENAI_API_KEY", concurrency=4, timeout_s=60.0, temperature=0.0, max_retries=3, backoff_s=1.0,
+          max_backoff_s=30.0)),
     (build(VLMConfig, base_url="http://x/v1", model="m"),
-     dict(api_key_env="OPENAI_API_KEY", concurrency=4, timeout_s=60.0, temperature=0.0, top_p=None, seed=None)),
+     dict(api_key_env="OPENAI_API_KEY", concurrency=4, timeout_s=60.0, temperature=0.0, top_p=None, seed=None,
+          max_retries=3, backoff_s=1.0, max_backoff_s=30.0)),
 ]
 # (weight decay and clip of the portability answerer's training: LearnabilityConfig's, which it used before; the
 # reading check's top-p 1 and strict invalid clips: what it passed before without a field)
@@ -83,6 +85,7 @@ def test_each_block_is_one_class_shared_by_the_configs():
     (lambda: Sampling(max_new_tokens=0), "Sampling.max_new_tokens must be >= 1, got 0"),
     (lambda: Endpoint(timeout_s=0), "Endpoint.timeout_s must be > 0, got 0"),
     (lambda: Endpoint(concurrency=0), "Endpoint.concurrency must be >= 1, got 0"),
+    (lambda: Endpoint(max_retries=-1), "Endpoint.max_retries must be >= 0, got -1"),
     (lambda: RunIO(seed=-1), r"RunIO.seed must be an integer in \[0, "),
     (lambda: RunIO(max_clips=0), "RunIO.max_clips must be >= 1, got 0"),
     (lambda: build(SFTConfig, lr=0.0), "Optim.lr must be > 0, got 0.0"),
