@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from admemo.blocks import build
 from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce import ReproduceConfig, reproduce
 
@@ -49,8 +50,8 @@ def test_reduced_reproduce(tmp_path):
     # seeds: SFT seeds 0 and 2, each with its Da Capo run of the main rows; the seed-level test in the claims
     for run in ("rl_ours_dacapo_sft2_s0", "rl_none_dacapo_sft2_s0"):
         assert (out / "eval" / run / "predictions.npz").exists(), run
-    assert json.loads((out / "rl_ours_dacapo_sft2_s0" / "rl_config.json").read_text())["config"]["seed"] == 0
-    assert json.loads((out / "sft_none_seed2" / "sft_config.json").read_text())["config"]["seed"] == 2
+    assert json.loads((out / "rl_ours_dacapo_sft2_s0" / "rl_config.json").read_text())["config"]["io"]["seed"] == 0
+    assert json.loads((out / "sft_none_seed2" / "sft_config.json").read_text())["config"]["io"]["seed"] == 2
     assert (out / "eval" / "sft_ours_seed2_reference" / "predictions.npz").exists() and not (out / "sft_ours_seed0").exists()
     seeds = tables[tables.index("## Rows over seeds"):]
     assert "| AD-Memo (Ours) | SFT 2, RL 0 |" in seeds and "| No mem. (SFT only) | SFT 2 |" in seeds
@@ -100,7 +101,7 @@ def test_reduced_reproduce(tmp_path):
         reproduce(ReproduceConfig(**kw, rl_ablations=True, rl_steps=1))
     # `admemo eval` on a checkpoint of the run reproduces its numbers
     first = json.loads((out / "eval" / "rl_ours_dacapo" / "metrics.json").read_text())["metrics"]
-    r = evaluate(EvalConfig(model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
+    r = evaluate(build(EvalConfig, model=out / "rl_ours_dacapo" / "model", data=out / "data", out=tmp_path / "e", horizon=8,
                             rollouts=2, clips_per_batch=4, max_new_tokens=10, bootstrap=20, name="rl_ours_dacapo"))
     assert json.dumps(r["metrics"], sort_keys=True) == json.dumps(first, sort_keys=True)
 
