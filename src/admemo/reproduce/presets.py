@@ -204,8 +204,8 @@ GENERAL_PRESETS = {
                            sft=SFT(epochs=3.0, batch_size=16, tiny=TINY_MODEL, c1=1.0, micro_batches=4),
                            rl=RL(steps=2, clips_per_step=4, k=4, max_new_tokens=96),
                            eval=Eval(rollouts=4, clips_per_batch=8, max_new_tokens=96, bootstrap=500)),
-    # CPU, 2 cores, <= 60 min from a fresh clone (docs/experiments/2026-12-22-general-standard.md). As on the all-way
-    # world, every SFT row starts from a text-pretrained model (the decision-graph grammar's generated memory and
+    # CPU, 2 cores: measured 83 min from a fresh clone, goal 60 (docs/experiments/2026-12-22-general-standard.md).
+    # As on the all-way world, every SFT row starts from a text-pretrained model (the decision-graph grammar's generated memory and
     # questions, easy and hard, a quarter of each batch memory writing; the development world's config of
     # docs/experiments/2026-12-22-general-capabilities.md, E4, where that model reads curated memory on hard questions),
     # and SFT rehearses 8 generated text-VQA samples per batch (half hard). The reading check (300 steps, the all-way
