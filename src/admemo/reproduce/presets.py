@@ -204,13 +204,13 @@ GENERAL_PRESETS = {
                            sft=SFT(epochs=3.0, batch_size=16, tiny=TINY_MODEL, c1=1.0, micro_batches=4),
                            rl=RL(steps=2, clips_per_step=4, k=4, max_new_tokens=96),
                            eval=Eval(rollouts=4, clips_per_batch=8, max_new_tokens=96, bootstrap=500)),
-    # CPU, 2 cores: measured 83 min from a fresh clone, goal 60 (docs/experiments/2026-12-22-general-standard.md).
-    # As on the all-way world, every SFT row starts from a text-pretrained model (the decision-graph grammar's generated memory and
-    # questions, easy and hard, a quarter of each batch memory writing; the development world's config of
+    # CPU, 2 cores: measured 83 min from a fresh clone, goal 60 (docs/experiments/2026-12-22-general-standard.md). As on
+    # the all-way world, every SFT row starts from a text-pretrained model (the decision-graph grammar's generated memory
+    # and questions, easy and hard, a quarter of each batch memory writing; the development world's config of
     # docs/experiments/2026-12-22-general-capabilities.md, E4, where that model reads curated memory on hard questions),
     # and SFT rehearses 8 generated text-VQA samples per batch (half hard). The reading check (300 steps, the all-way
-    # standard's budget) and portability run beside the rows; portability's frozen answerer is the text-pretrained
-    # model, whose "no memory" is an empty memory block (it never read a prompt without one).
+    # standard's budget) and portability run beside the rows; portability's frozen answerer is the text-pretrained model,
+    # whose "no memory" is an empty memory block (it never read a prompt without one).
     "standard": GeneralPreset(clips=150, tiny=True, shard_size=50, window=30,
                               sft=SFT(epochs=3.0, batch_size=16, tiny=TINY_MODEL, c1=1.0, micro_batches=4, text_vqa=8),
                               pretrain=Pretrain(steps=1500, batch_size=16, lr=3e-3, curriculum=0.3, memory_writing=0.25,
