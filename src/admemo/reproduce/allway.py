@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +26,7 @@ from admemo.eval.seeds import SeedPlan, rl_run, sft_eval, sft_run
 from admemo.reproduce.presets import Preset
 from admemo.reproduce.rows import ABLATION_ROWS, MATCHED_ROWS, RL_ROWS, SFT_ROWS, Row
 from admemo.reproduce import estimates
-from admemo.reproduce.stages import Stage, run_stage, run_stages, stage_graph_of
+from admemo.reproduce.stages import Stage, open_stages, run_stage, run_stages, stage_graph_of, stage_seconds
 from admemo.atomic import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -363,8 +362,7 @@ def run_graph(run: AllwayRun) -> tuple[dict[str, float], float]:
     """Run (or resume) every stage of the all-way reproduction into ``run.out``; returns the stage seconds and the
     ``time.perf_counter()`` of the start (the report, :mod:`admemo.reproduce.allway_report`, comes next)."""
     out = run.out
-    (out / "stages").mkdir(parents=True, exist_ok=True)
-    (out / "stages" / "FAILED").unlink(missing_ok=True)
+    open_stages(out)
     check_split(out, run.split)
     t_start = time.perf_counter()
     times: dict[str, float] = {}
@@ -374,6 +372,5 @@ def run_graph(run: AllwayRun) -> tuple[dict[str, float], float]:
     # the AD-Memo chain (its SFT is the longest stage) on one, the other chains and the evals around them on the other
     continue_rl(out, stages, [n for n in stages if n.startswith("rl_")], run.p.rl["steps"])
     order = run_stages(out, stages, run.lanes, ray=run.ray)
-    for n in before + order:
-        times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
+    times.update({n: stage_seconds(out, n) for n in before + order})
     return times, t_start

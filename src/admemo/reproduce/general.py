@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import itertools
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ from admemo.eval.evaluate import EvalConfig, evaluate
 from admemo.reproduce.presets import GeneralPreset
 from admemo.reproduce.rows import GENERAL_ROWS, Row
 from admemo.reproduce import estimates
-from admemo.reproduce.stages import Stage, run_stage, run_stages, stage_graph_of
+from admemo.reproduce.stages import Stage, open_stages, run_stage, run_stages, stage_graph_of, stage_seconds
 from admemo.atomic import write_json
 from admemo.training.rl.trainer import RLConfig, train_rl
 from admemo.training.sft import SFTConfig, train_sft
@@ -250,12 +249,10 @@ def run_graph(run: GeneralRun) -> tuple[dict[str, float], float]:
     """Run (or resume) every stage into ``run.out`` (e.g. OUT/general); returns the stage seconds and the
     ``time.perf_counter()`` of the start (the tables, :mod:`admemo.reproduce.general_report`, come next)."""
     out = run.out
-    (out / "stages").mkdir(parents=True, exist_ok=True)
-    (out / "stages" / "FAILED").unlink(missing_ok=True)
+    open_stages(out)
     t0 = time.perf_counter()
     times: dict[str, float] = {}
     pre = before_the_graph(run, times)
     order = run_stages(out, stage_graph(run), run.lanes)
-    for n in pre + order:
-        times[n] = json.loads((out / "stages" / f"{n}.done").read_text())["seconds"]
+    times.update({n: stage_seconds(out, n) for n in pre + order})
     return times, t0

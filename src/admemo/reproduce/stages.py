@@ -121,12 +121,25 @@ def _speed(out: Path, order: list[str], seconds) -> float:
     return meas / est if est > 0 and meas > 0 else 1.0
 
 
+def stage_seconds(out: Path, name: str) -> float:
+    """The seconds a finished stage took (its ``OUT/stages/NAME.done`` marker)."""
+    return json.loads((out / "stages" / f"{name}.done").read_text())["seconds"]
+
+
+def open_stages(out: Path) -> Path:
+    """``OUT/stages`` made, a previous run's ``FAILED`` removed (a rerun resumes); returns the directory."""
+    st = out / "stages"
+    st.mkdir(parents=True, exist_ok=True)
+    (st / "FAILED").unlink(missing_ok=True)
+    return st
+
+
 def run_stage(out: Path, name: str, fn, times: dict, progress=None) -> None:
     """Run ``fn`` unless stage ``name`` is done; record its seconds in ``times`` (the marker's if it was done).
     ``progress``: ``(order, started, workers, seconds)`` for the start / end lines (none: one end line)."""
     marker = out / "stages" / f"{name}.done"
     if marker.exists():
-        times[name] = json.loads(marker.read_text())["seconds"]
+        times[name] = stage_seconds(out, name)
         return
     if progress is not None:
         _say(progress_line(out, progress[0], name, "start", *progress[1:]))
@@ -254,9 +267,7 @@ def run_stages(out: Path, stages: Stages, workers: int, seconds=None, ray: str |
     raises :func:`failure` after the other workers have finished their current stage. ``ray``: a Ray cluster
     address; every stage is then a Ray task started when its prerequisites are done, instead of local workers
     (:func:`run_stages_ray`)."""
-    st = out / "stages"
-    st.mkdir(parents=True, exist_ok=True)
-    (st / "FAILED").unlink(missing_ok=True)
+    st = open_stages(out)
     for c in st.glob("*.claim"):  # left by a killed run
         c.unlink()
     seconds = seconds or seconds_of(stages)
